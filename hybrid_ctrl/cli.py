@@ -1,0 +1,158 @@
+"""The ``hybrid-ctrl`` command line.
+
+    hybrid-ctrl info [--json] [--layout NAME|FILE]
+    hybrid-ctrl simulate --object NAME --controller scripted --duration S --out DIR
+                         [--meshcat] [--scenario FILE] [--catalog FILE] [--trial N]
+    hybrid-ctrl demo [--out DIR]
+"""
+
+import argparse
+import importlib
+import json
+import sys
+from pathlib import Path
+
+from plant.config import ConfigError
+
+# Sub-commands contributed by other modules: each exposes add_parser(subparsers).
+EXTRA_COMMANDS = ("hybrid_ctrl.commands.emulate_hardware",)
+
+
+def info(layout_name: str = "paper-384", catalog: str | None = None) -> dict:
+    """Hand, skin and catalog as plain data."""
+    from plant.hand_model import joint_table
+    from plant.objects import load_catalog
+    from plant.skin_layout import available_layouts, load_layout
+    from plant.station import CONTACT_MODELS
+
+    layout = load_layout(layout_name)
+    skin = layout.summary()
+    skin["available"] = available_layouts()
+    cat = load_catalog(catalog)
+    return {
+        "hand": {"model": "allegro_hand_right (generated from the public figures)",
+                 "joints": joint_table(), "num_joints": 16},
+        "skin": skin,
+        "objects": {"train": cat.names("train"), "untrained": cat.names("untrained"),
+                    "catalog": cat.source},
+        "contact_models": list(CONTACT_MODELS),
+    }
+
+
+def _cmd_info(args) -> int:
+    data = info(args.layout, args.catalog)
+    if args.json:
+        print(json.dumps(data, indent=2))
+        return 0
+    skin = data["skin"]
+    print(f"hand: 16 joints ({', '.join(j['name'] for j in data['hand']['joints'])})")
+    print(f"skin: {skin['layout']}: {skin['taxels']} taxels, {skin['values']} values, "
+          f"segments {skin['segments']}; available: {', '.join(skin['available'])}")
+    print(f"objects: train {data['objects']['train']}")
+    print(f"         untrained {data['objects']['untrained']}")
+    return 0
+
+
+def _scenario_from_args(args):
+    from hybrid_ctrl.scenario import load_scenario, validate
+
+    scenario = load_scenario(args.scenario)
+    source = str(args.scenario or "command line")
+    if getattr(args, "object", None):
+        scenario.station.object = args.object
+    if getattr(args, "catalog", None):
+        scenario.station.catalog = args.catalog
+    if getattr(args, "controller", None):
+        scenario.controller = args.controller
+    if getattr(args, "duration", None):
+        scenario.duration = args.duration
+    if getattr(args, "meshcat", False):
+        scenario.meshcat = True
+    if getattr(args, "out", None):
+        scenario.output_dir = args.out
+    return validate(scenario, source)
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    keys = ("object", "label_class", "lift", "peak_total_normal_force", "final_total_normal_force",
+            "compression_peak_mm", "real_time_factor")
+    print(json.dumps({k: summary[k] for k in keys}, indent=2))
+    print(f"wrote {out / 'summary.json'}" + (f" and {summary['recording']}" if "recording" in summary else ""))
+
+
+def _run(scenario, trial: int) -> int:
+    from hybrid_ctrl.episode import run_episode
+
+    meshcat = None
+    if scenario.meshcat:
+        from plant.meshcat_skin import start_meshcat
+        meshcat = start_meshcat()
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    out = Path(scenario.output_dir)
+    summary = run_episode(scenario, out, trial=trial, meshcat=meshcat)
+    _print_summary(summary, out)
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    return _run(_scenario_from_args(args), args.trial)
+
+
+def _cmd_demo(args) -> int:
+    from hybrid_ctrl.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    scenario.output_dir = args.out
+    print(f"demo: {scenario.controller} controller, object {scenario.station.object}, "
+          f"{scenario.duration:g} s, {scenario.station.contact_model} contact", flush=True)
+    return _run(scenario, 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hybrid-ctrl", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("info", help="hand, skin layout and objects")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--layout", default="paper-384", help="built-in layout name or layout YAML file")
+    p.add_argument("--catalog", default=None, help="object catalog YAML (default: built-in)")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("simulate", help="run one episode and write summary.json + recording.html")
+    p.add_argument("--object", default=None)
+    p.add_argument("--controller", default=None, choices=("scripted",))
+    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--out", default=None)
+    p.add_argument("--meshcat", action="store_true", help="serve Meshcat live on localhost")
+    p.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml)")
+    p.add_argument("--catalog", default=None, help="object catalog YAML")
+    p.add_argument("--trial", type=int, default=0, help="trial index of the pose randomisation")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("demo", help="the best controller that exists, on the shipped defaults")
+    p.add_argument("--out", default="runs/demo")
+    p.add_argument("--scenario", default=None)
+    p.set_defaults(func=_cmd_demo)
+
+    for module_name in EXTRA_COMMANDS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as error:
+            if error.name != module_name:
+                raise
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

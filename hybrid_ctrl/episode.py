@@ -1,0 +1,112 @@
+"""One episode: build the diagram for a scenario, simulate it, write summary.json (+ recording).
+
+The summary reports the object's initial and final pose, its lift above the desk, peak and
+final total normal force on the skin (sum of taxel normal readings, N) and, for soft objects,
+the compression: the deepest penetration of the hand into the object (mm), which with the
+hand far stiffer than the object is how far the object is squeezed.
+"""
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import VectorLogSink
+
+from hybrid_ctrl import __version__
+from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.scripted import JointTrajectorySource, scripted_keyframes
+from plant.station import build_sim_station
+
+
+def _quat_tilt_deg(q_wxyz: np.ndarray) -> float:
+    """Angle between the object's body z axis and the world z axis (deg)."""
+    w, x, y, z = q_wxyz / np.linalg.norm(q_wxyz)
+    zz = 1 - 2 * (x * x + y * y)
+    return float(np.degrees(np.arccos(np.clip(zz, -1, 1))))
+
+
+def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial: int = 0,
+                meshcat=None) -> dict:
+    """Simulate ``scenario`` once (trial ``trial`` of its pose randomisation) and return the
+    summary; with ``out_dir`` also write ``summary.json`` and ``recording.html`` there."""
+    st = scenario.station
+    if meshcat is None and (scenario.meshcat or (out_dir is not None and scenario.recording)):
+        from plant.meshcat_skin import start_meshcat
+        meshcat = start_meshcat()
+    station = build_sim_station(st, meshcat=meshcat)
+    spec = station.object_spec
+    x, y, yaw = scenario.randomization.sample(spec, st.object_position, st.object_yaw, trial)
+    p_WO = np.array([x, y, spec.half_height])
+
+    builder = DiagramBuilder()
+    builder.AddNamedSystem("station", station.diagram)
+    times, knots, ik_ok = scripted_keyframes(spec, p_WO, st.hand_height)
+    controller = builder.AddNamedSystem("controller",
+                                        JointTrajectorySource(times, knots, scenario.control_period))
+    builder.Connect(controller.get_output_port(), station.diagram.GetInputPort("hand.position_command"))
+    logs = {}
+    for port in ("hand.tactile", "object.state", "object.penetration", "hand.state"):
+        sink = builder.AddNamedSystem(f"log:{port}", VectorLogSink(
+            station.diagram.GetOutputPort(port).size(), scenario.control_period))
+        builder.Connect(station.diagram.GetOutputPort(port), sink.get_input_port())
+        logs[port] = sink
+    diagram = builder.Build()
+
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    station.set_object_pose(context, x, y, yaw)
+    station.set_hand_positions(context, knots[0])
+    if meshcat is not None and scenario.recording:
+        meshcat.StartRecording(set_visualizations_while_recording=scenario.meshcat)
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(scenario.duration)
+    wall = time.perf_counter() - start
+
+    def log(port):
+        return logs[port].FindLog(context).data()
+
+    tactile = log("hand.tactile").reshape(station.layout.num_taxels, 3, -1)
+    normal_total = tactile[:, 2, :].sum(0)
+    obj = log("object.state")
+    penetration = log("object.penetration")[0]
+    final_q = obj[:7, -1]
+    summary = {
+        "version": __version__,
+        "object": spec.name,
+        "labels": list(spec.labels),
+        "label_class": spec.label_class,
+        "controller": scenario.controller,
+        "trial": trial,
+        "seed": scenario.randomization.seed,
+        "contact_model": st.contact_model,
+        "skin_layout": station.layout.name,
+        "duration": scenario.duration,
+        "wall_time": wall,
+        "real_time_factor": scenario.duration / wall,
+        "ik_converged": ik_ok,
+        "initial_pose": {"xyz": [x, y, float(spec.half_height)], "yaw_deg": yaw},
+        "final_pose": {"xyz": final_q[4:7].tolist(), "quaternion_wxyz": final_q[:4].tolist(),
+                       "tilt_deg": _quat_tilt_deg(final_q[:4])},
+        "lift": float(final_q[6] - spec.half_height),
+        "peak_total_normal_force": float(normal_total.max()),
+        "final_total_normal_force": float(normal_total[-1]),
+        "soft": spec.soft,
+        "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,
+        "compression_final_mm": float(penetration[-1] * 1e3) if spec.soft else None,
+        "scenario": asdict(scenario),
+    }
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        if meshcat is not None and scenario.recording:
+            from plant.meshcat_skin import save_recording
+            save_recording(meshcat, out / "recording.html")
+            summary["recording"] = str(out / "recording.html")
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -1,0 +1,4 @@
+"""The tactile Allegro station: hand model, skin layout, TactileSkin, objects, stations.
+
+Depends on drake and numpy only.
+"""

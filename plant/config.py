@@ -1,0 +1,136 @@
+"""Loading YAML configuration into dataclasses with errors that name the file, key and value.
+
+Drake's ``yaml_load_typed`` builds the dataclasses; before it runs, :func:`check_against_schema`
+walks the raw YAML against the dataclass fields so that an unknown key or a value of the wrong
+type is reported as ``FILE: key.path: problem (got VALUE)`` with the known keys listed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from pathlib import Path
+from typing import Any, Optional, Type, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration file (scenario, catalog, layout, limits) holds an invalid entry."""
+
+    def __init__(self, source: str, key: str, message: str):
+        self.source, self.key = str(source), key
+        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
+
+
+def read_yaml(path: Path | str) -> Any:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(str(path), "", "no such file")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ConfigError(str(path), "", f"not valid YAML: {error}") from error
+
+
+def as_number(value):
+    """``value`` as a float if it is a number or a numeric string (PyYAML reads ``1e5`` as a
+    string), else None."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return None
+    return None
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp).replace("typing.", ""))
+
+
+def check_against_schema(data: Any, schema: type, source: str, path: str = "") -> None:
+    """Raise :class:`ConfigError` where ``data`` does not fit ``schema`` (a dataclass or type)."""
+    origin = typing.get_origin(schema)
+    args = typing.get_args(schema)
+    here = path or "(top level)"
+    if origin is typing.Union:
+        if data is None and type(None) in args:
+            return
+        inner = [a for a in args if a is not type(None)]
+        errors = []
+        for candidate in inner:
+            try:
+                check_against_schema(data, candidate, source, path)
+                return
+            except ConfigError as error:
+                errors.append(error)
+        raise errors[0]
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(data, dict):
+            raise ConfigError(source, here, f"expected a mapping for {schema.__name__}, got {data!r}")
+        hints = typing.get_type_hints(schema)
+        known = [f.name for f in dataclasses.fields(schema)]
+        for key, value in data.items():
+            if key not in known:
+                raise ConfigError(source, f"{path}.{key}" if path else str(key),
+                                  f"unknown key (got {value!r}); known keys: {', '.join(known)}")
+            check_against_schema(value, hints[key], source, f"{path}.{key}" if path else str(key))
+        return
+    if origin in (list, typing.List, tuple):
+        if not isinstance(data, list):
+            raise ConfigError(source, here, f"expected a list, got {data!r}")
+        item = args[0] if args else Any
+        for i, value in enumerate(data):
+            check_against_schema(value, item, source, f"{path}[{i}]")
+        return
+    if origin in (dict, typing.Dict):
+        if not isinstance(data, dict):
+            raise ConfigError(source, here, f"expected a mapping, got {data!r}")
+        for key, value in data.items():
+            check_against_schema(value, args[1] if args else Any, source, f"{path}.{key}")
+        return
+    if schema is Any:
+        return
+    if schema is float:
+        if as_number(data) is None:
+            raise ConfigError(source, here, f"expected a number, got {data!r}")
+        return
+    if schema is int:
+        if isinstance(data, bool) or not isinstance(data, int):
+            raise ConfigError(source, here, f"expected an integer, got {data!r}")
+        return
+    if schema is bool:
+        if not isinstance(data, bool):
+            raise ConfigError(source, here, f"expected true or false, got {data!r}")
+        return
+    if schema is str:
+        if not isinstance(data, str):
+            raise ConfigError(source, here, f"expected a string, got {data!r}")
+        return
+    raise ConfigError(source, here, f"unsupported schema type {_type_name(schema)}")
+
+
+def load_typed(path: Path | str, schema: Type[T], defaults: Optional[T] = None) -> T:
+    """Load ``path`` into dataclass ``schema`` with Drake's ``yaml_load_typed``, validated first."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    data = read_yaml(path)
+    if data is None:
+        data = {}
+    check_against_schema(data, schema, str(path))
+    kwargs = {"defaults": defaults} if defaults is not None else {}
+    try:
+        return yaml_load_typed(schema=schema, data=yaml.safe_dump(data), **kwargs)
+    except (RuntimeError, ValueError) as error:  # anything the pre-check did not catch
+        raise ConfigError(str(path), "", str(error)) from error
+
+
+def require(condition: bool, source: str, key: str, message: str) -> None:
+    if not condition:
+        raise ConfigError(source, key, message)

@@ -1,0 +1,210 @@
+"""The project's own model of the right Allegro hand, generated as SDFormat from the figures.
+
+Geometry: the public description's primitive collision shapes (boxes for the palm and the
+phalanges, 12 mm spheres for the fingertips). The skin layouts place their taxels on these
+surfaces, so what the skin reads is where the plant makes contact. Inertias are those of
+solid primitives of the listed mass (the public table gives masses only).
+
+Joints are position-controlled by Drake's PD-controlled actuators (evaluated implicitly by
+the SAP solver, clamped to the 0.7 N*m effort limit). Default gains Kp = 3 N*m/rad,
+Kd = 0.1 N*m*s/rad: the gains used on the real hand in learning work (Hora: p = 3, d = 0.1;
+the SimLab ROS driver uses about 3.3 N*m/rad), soft enough that a position error of 0.1 rad
+presses with 0.3 N*m, well under the effort limit.
+"""
+
+
+from dataclasses import dataclass
+from typing import Dict, List, Sequence
+
+import numpy as np
+
+from plant import allegro_figures as fig
+
+MODEL_NAME = "allegro_hand_right"
+
+
+@dataclass
+class HandContact:
+    """Contact parameters of the hand's skin surface (silicone over the links)."""
+
+    mu_static: float = 1.0
+    mu_dynamic: float = 0.9
+    point_stiffness: float = 2.0e4  # N/m
+    hunt_crossley_dissipation: float = 5.0  # s/m
+    hydroelastic_modulus: float = 5.0e6  # Pa; used only for compliant skin
+    compliant: bool = False  # False: rigid hydroelastic links
+    mesh_resolution_hint: float = 0.006  # m; hydroelastic mesh of the fingertip spheres
+
+
+@dataclass
+class PdGains:
+    """Joint PD gains of the position-controlled actuators."""
+
+    kp: float = 3.0  # N*m/rad
+    kd: float = 0.1  # N*m*s/rad
+
+
+def _fmt(values: Sequence[float]) -> str:
+    return " ".join(f"{float(v):.10g}" for v in values)
+
+
+def _inertia(link: fig.LinkFigure) -> tuple:
+    m = link.mass
+    if link.shape == "sphere":
+        r = link.size[0]
+        i = 0.4 * m * r * r
+        return (i, i, i)
+    x, y, z = link.size
+    return (m * (y * y + z * z) / 12, m * (x * x + z * z) / 12, m * (x * x + y * y) / 12)
+
+
+def _geometry(link: fig.LinkFigure) -> str:
+    if link.shape == "sphere":
+        return f"<sphere><radius>{link.size[0]:.10g}</radius></sphere>"
+    return f"<box><size>{_fmt(link.size)}</size></box>"
+
+
+def _proximity(contact: HandContact) -> str:
+    hydro = (
+        f"<drake:compliant_hydroelastic/><drake:hydroelastic_modulus>{contact.hydroelastic_modulus:g}"
+        "</drake:hydroelastic_modulus>"
+        if contact.compliant
+        else "<drake:rigid_hydroelastic/>"
+    )
+    return (
+        "<drake:proximity_properties>"
+        f"{hydro}"
+        f"<drake:mesh_resolution_hint>{contact.mesh_resolution_hint:g}</drake:mesh_resolution_hint>"
+        f"<drake:mu_static>{contact.mu_static:g}</drake:mu_static>"
+        f"<drake:mu_dynamic>{contact.mu_dynamic:g}</drake:mu_dynamic>"
+        f"<drake:point_contact_stiffness>{contact.point_stiffness:g}</drake:point_contact_stiffness>"
+        f"<drake:hunt_crossley_dissipation>{contact.hunt_crossley_dissipation:g}"
+        "</drake:hunt_crossley_dissipation>"
+        "</drake:proximity_properties>"
+    )
+
+
+# Bodies near the wrist that touch each other by construction (knuckle blocks, thumb base).
+_BASE_GROUP = ("palm_link", "link_0", "link_4", "link_8", "link_12", "link_13")
+
+
+def hand_sdf(contact: HandContact | None = None) -> str:
+    """SDFormat 1.9 text of the right Allegro hand built from :mod:`plant.allegro_figures`.
+
+    Frame ``hand_root`` is the wrist; weld it to the world to mount the hand.
+    """
+    contact = contact or HandContact()
+    proximity = _proximity(contact)
+    parts: List[str] = [
+        '<?xml version="1.0"?>',
+        '<sdf version="1.9" xmlns:drake="http://drake.mit.edu">',
+        f'<model name="{MODEL_NAME}">',
+    ]
+    parent_joint: Dict[str, fig.JointFigure] = {j.child: j for j in fig.JOINTS}
+    for link in fig.LINKS:
+        joint = parent_joint[link.name]
+        ixx, iyy, izz = _inertia(link)
+        shade = "0.95 0.95 0.95 1" if link.shape == "sphere" else "0.15 0.15 0.15 1"
+        if joint.parent == "hand_root":
+            pose = f"<pose>{_fmt(joint.xyz)} {_fmt(joint.rpy)}</pose>"
+        else:
+            pose = f'<pose relative_to="{joint.name}">0 0 0 0 0 0</pose>'
+        origin = f"<pose>{_fmt(link.origin)} 0 0 0</pose>"
+        parts.append(
+            f'<link name="{link.name}">{pose}'
+            f"<inertial>{origin}<mass>{link.mass:g}</mass>"
+            f"<inertia><ixx>{ixx:.6g}</ixx><iyy>{iyy:.6g}</iyy><izz>{izz:.6g}</izz>"
+            "<ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>"
+            f'<collision name="{link.name}_collision">{origin}'
+            f"<geometry>{_geometry(link)}</geometry>{proximity}</collision>"
+            f'<visual name="{link.name}_visual">{origin}'
+            f"<geometry>{_geometry(link)}</geometry>"
+            f"<material><diffuse>{shade}</diffuse></material></visual>"
+            "</link>"
+        )
+    parts.append(
+        '<frame name="hand_root" attached_to="palm_link"><pose relative_to="__model__">0 0 0 0 0 0</pose>'
+        "</frame>"
+    )
+    for joint in fig.JOINTS[1:]:
+        pose = f'<pose relative_to="{joint.parent}">{_fmt(joint.xyz)} {_fmt(joint.rpy)}</pose>'
+        if joint.revolute:
+            parts.append(
+                f'<joint name="{joint.name}" type="revolute">{pose}'
+                f"<parent>{joint.parent}</parent><child>{joint.child}</child>"
+                f"<axis><xyz>{_fmt(joint.axis)}</xyz>"
+                f"<limit><lower>{joint.lower:g}</lower><upper>{joint.upper:g}</upper>"
+                f"<effort>{fig.EFFORT_LIMIT:g}</effort><velocity>{fig.VELOCITY_LIMIT:g}</velocity></limit>"
+                f"<dynamics><damping>{fig.DAMPING:g}</damping></dynamics></axis></joint>"
+            )
+        else:
+            parts.append(
+                f'<joint name="{joint.name}" type="fixed">{pose}'
+                f"<parent>{joint.parent}</parent><child>{joint.child}</child></joint>"
+            )
+    members = "".join(f"<drake:member>{name}</drake:member>" for name in _BASE_GROUP)
+    parts.append(
+        f'<drake:collision_filter_group name="wrist_base">{members}'
+        "<drake:ignored_collision_filter_group>wrist_base</drake:ignored_collision_filter_group>"
+        "</drake:collision_filter_group>"
+    )
+    parts.append("</model></sdf>")
+    return "\n".join(parts)
+
+
+def add_hand(plant, X_WRoot=None, contact: HandContact | None = None, gains: PdGains | None = None):
+    """Parse the hand into ``plant``, weld ``hand_root`` at ``X_WRoot`` and set PD gains.
+
+    Returns the model instance. Call before ``plant.Finalize()``.
+    """
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.tree import PdControllerGains
+
+    parser = Parser(plant)
+    (model,) = parser.AddModelsFromString(hand_sdf(contact), "sdf")
+    plant.WeldFrames(
+        plant.world_frame(),
+        plant.GetFrameByName("hand_root", model),
+        X_WRoot if X_WRoot is not None else RigidTransform(),
+    )
+    gains = gains or PdGains()
+    for name in fig.JOINT_NAMES:
+        if not plant.HasJointActuatorNamed(name, model):
+            raise RuntimeError(f"joint {name} of the generated hand has no actuator")
+        plant.GetJointActuatorByName(name, model).set_controller_gains(PdControllerGains(p=gains.kp, d=gains.kd))
+    return model
+
+
+class HandIndexing:
+    """Maps the hand's joints (figure order joint_0 .. joint_15) to plant vectors.
+
+    ``q_index[i]`` / ``v_index[i]`` are the plant's position / velocity indices of joint_i;
+    ``actuator_order[i]`` is the index of joint_i in the model instance's actuation vector
+    (the order of ``get_desired_state_input_port``).
+    """
+
+    def __init__(self, plant, model):
+        self.joint_names = list(fig.JOINT_NAMES)
+        joints = [plant.GetJointByName(n, model) for n in self.joint_names]
+        self.q_index = np.array([j.position_start() for j in joints])
+        self.v_index = np.array([j.velocity_start() for j in joints])
+        self.lower = np.array([j.position_lower_limits()[0] for j in joints])
+        self.upper = np.array([j.position_upper_limits()[0] for j in joints])
+        actuated = [plant.get_joint_actuator(i).joint().name()
+                    for i in plant.GetJointActuatorIndices(model)]
+        self.actuator_order = np.array([actuated.index(n) for n in self.joint_names])
+
+    def to_actuator_order(self, values_in_joint_order: np.ndarray) -> np.ndarray:
+        out = np.empty_like(values_in_joint_order)
+        out[self.actuator_order] = values_in_joint_order
+        return out
+
+
+def joint_table() -> List[dict]:
+    """Joint names and limits as plain data (for ``hybrid-ctrl info``)."""
+    return [
+        {"name": j.name, "finger": fig.finger_of_joint(i), "lower": j.lower, "upper": j.upper,
+         "effort": fig.EFFORT_LIMIT, "velocity": fig.VELOCITY_LIMIT}
+        for i, j in enumerate(fig.REVOLUTE_JOINTS)
+    ]

@@ -1,0 +1,243 @@
+"""The sim station: the hand palm-down over a desk with one object, its skin, as one Diagram.
+
+Exported ports (the hardware station exports the same hand ports):
+
+=========================  ====  =====================================================
+port                       size  meaning
+=========================  ====  =====================================================
+hand.position_command (in)  16   joint targets joint_0..joint_15 (rad); clamped to the
+                                 joint limits, NaN entries hold their last valid value
+hand.state                  32   q then v, joint order
+hand.position_commanded     16   the command actually applied (after clamping)
+hand.tactile                3N   taxel k at [3k:3k+3] = (shear t1, shear t2, normal), N
+hand.unsensed_force         3B   force on each skinned body away from its taxels, world
+object.state                13   [qw qx qy qz x y z, w_xyz, v_xyz] of the free object
+object.penetration           1   deepest penetration of the hand into the object (m)
+contact_results, query_object, body_poses: the plant's and scene graph's own outputs
+=========================  ====  =====================================================
+
+World frame: the desk top is z = 0; the hand root is at (0, 0, hand_height), rotated +90 deg
+about y, so the fingers point along +x and the pads face down (-z).
+"""
+
+
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+import numpy as np
+from pydrake.geometry import (AddContactMaterial, AddRigidHydroelasticProperties, Box,
+                              ProximityProperties, QueryObject)
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import MatrixGain
+
+from plant import allegro_figures as fig
+from plant.hand_model import HandContact, HandIndexing, PdGains, add_hand
+from plant.objects import ObjectSpec, add_object, load_catalog
+from plant.skin_layout import load_layout
+from plant.tactile_skin import SkinConfig, TactileSkin
+
+CONTACT_MODELS = ("point", "hydroelastic_with_fallback", "hydroelastic")
+
+
+@dataclass
+class StationConfig:
+    """What the sim station is made of (a part of the scenario YAML)."""
+
+    skin_layout: str = "paper-384"
+    object: str = "potato_chip_cylinder"
+    catalog: str = ""  # empty: the built-in catalog
+    contact_model: str = "point"
+    time_step: float = 0.002
+    hand_height: float = 0.13  # m, hand root above the desk top
+    object_position: List[float] = field(default_factory=lambda: [0.07, 0.0])  # x, y on the desk
+    object_yaw: float = 0.0  # deg
+    desk_friction: float = 0.5
+    object_resolution_hint: float = 0.01  # m, hydroelastic mesh of the object
+    with_skin: bool = True
+    skin: SkinConfig = field(default_factory=SkinConfig)
+    gains: PdGains = field(default_factory=PdGains)
+    hand_contact: HandContact = field(default_factory=HandContact)
+
+
+def hand_root_pose(hand_height: float) -> RigidTransform:
+    return RigidTransform(RotationMatrix.MakeYRotation(np.pi / 2), [0.0, 0.0, hand_height])
+
+
+class CommandSanitizer(LeafSystem):
+    """Joint targets -> PD desired state: clamp to limits, replace non-finite entries by the
+    last valid value (initially ``q_hold``), zero desired velocity."""
+
+    def __init__(self, lower, upper, actuator_order, q_hold, period: float):
+        super().__init__()
+        self._lower, self._upper = np.asarray(lower), np.asarray(upper)
+        self._order = np.asarray(actuator_order)
+        self._command = self.DeclareVectorInputPort("position_command", 16)
+        self._last = self.DeclareDiscreteState(np.clip(np.asarray(q_hold, float), self._lower, self._upper))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._remember)
+        self.DeclareVectorOutputPort("desired_state", 32, self._desired)
+        self.DeclareVectorOutputPort("position_commanded", 16, self._commanded)
+
+    def sanitized(self, context) -> np.ndarray:
+        last = context.get_discrete_state(self._last).value()
+        if not self._command.HasValue(context):
+            return last.copy()
+        raw = self._command.Eval(context)
+        return np.where(np.isfinite(raw), np.clip(raw, self._lower, self._upper), last)
+
+    def _remember(self, context, state):
+        state.get_mutable_vector(self._last).SetFromVector(self.sanitized(context))
+
+    def _desired(self, context, output):
+        q = self.sanitized(context)
+        x = np.zeros(32)
+        x[self._order] = q
+        output.SetFromVector(x)
+
+    def _commanded(self, context, output):
+        output.SetFromVector(self.sanitized(context))
+
+
+class ObjectPenetration(LeafSystem):
+    """Deepest penetration of any hand geometry into the object's geometry (m): how far the
+    hand squeezes a soft object (the hand's own stiffness is far higher)."""
+
+    def __init__(self, plant, object_body, hand_model):
+        super().__init__()
+        self._object = set(plant.GetCollisionGeometriesForBody(object_body))
+        self._hand = {g for b in plant.GetBodyIndices(hand_model)
+                      for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
+        self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
+        self.DeclareVectorOutputPort("penetration", 1, self._calc)
+
+    def _calc(self, context, output):
+        query = self._query.Eval(context)
+        depth = 0.0
+        for pair in query.ComputePointPairPenetration():
+            ids = {pair.id_A, pair.id_B}
+            if ids & self._object and ids & self._hand:
+                depth = max(depth, pair.depth)
+        output.SetAtIndex(0, depth)
+
+
+@dataclass
+class SimStation:
+    """The built diagram and the handles a runner needs."""
+
+    diagram: object
+    plant: object
+    scene_graph: object
+    hand: object
+    object_model: object
+    object_body: object
+    object_spec: ObjectSpec
+    layout: object
+    indexing: HandIndexing
+    config: StationConfig
+    skin: Optional[TactileSkin] = None
+
+    # Both setters take the root context of whatever diagram holds the station.
+    def set_object_pose(self, context, x: float, y: float, yaw_deg: float, z: float | None = None):
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        height = self.object_spec.half_height if z is None else z
+        X = RigidTransform(RollPitchYaw(0, 0, np.radians(yaw_deg)), [x, y, height + 1e-4])
+        self.plant.SetFreeBodyPose(plant_context, self.object_body, X)
+
+    def set_hand_positions(self, context, q: np.ndarray):
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        positions = self.plant.GetPositions(plant_context, self.hand)
+        positions[self.indexing.q_index - self.indexing.q_index.min()] = q
+        self.plant.SetPositions(plant_context, self.hand, positions)
+
+
+def _add_desk(plant, friction: float):
+    props = ProximityProperties()
+    AddContactMaterial(dissipation=5.0, point_stiffness=1e5,
+                       friction=CoulombFriction(friction, friction), properties=props)
+    AddRigidHydroelasticProperties(0.05, props)
+    X = RigidTransform([0.1, 0.0, -0.025])
+    desk = Box(0.6, 0.6, 0.05)
+    plant.RegisterCollisionGeometry(plant.world_body(), X, desk, "desk_collision", props)
+    plant.RegisterVisualGeometry(plant.world_body(), X, desk, "desk_visual", np.array([0.55, 0.45, 0.35, 1.0]))
+
+
+def _permutation(indices: np.ndarray, size: int) -> np.ndarray:
+    P = np.zeros((len(indices), size))
+    P[np.arange(len(indices)), indices] = 1.0
+    return P
+
+
+def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec: ObjectSpec | None = None):
+    """Add the station's systems to ``builder`` (ports not exported). Returns a SimStation
+    whose ``diagram`` is None; :func:`build_sim_station` wraps it into its own Diagram."""
+    if config.contact_model not in CONTACT_MODELS:
+        raise ValueError(f"contact_model {config.contact_model!r}: known: {', '.join(CONTACT_MODELS)}")
+    spec = object_spec or load_catalog(config.catalog or None).get(config.object)
+    layout = load_layout(config.skin_layout)
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=config.time_step, contact_model=config.contact_model,
+                             discrete_contact_approximation="sap"), builder)
+    hand = add_hand(plant, hand_root_pose(config.hand_height), config.hand_contact, config.gains)
+    _add_desk(plant, config.desk_friction)
+    object_model, object_body = add_object(plant, spec, config.object_resolution_hint)
+    plant.Finalize()
+    plant.set_name("plant")
+    indexing = HandIndexing(plant, hand)
+    q0 = np.clip(np.zeros(16), indexing.lower, indexing.upper)
+    sanitizer = builder.AddNamedSystem(
+        "command_sanitizer",
+        CommandSanitizer(indexing.lower, indexing.upper, indexing.actuator_order, q0, config.time_step))
+    builder.Connect(sanitizer.GetOutputPort("desired_state"), plant.get_desired_state_input_port(hand))
+    station = SimStation(None, plant, scene_graph, hand, object_model, object_body, spec, layout,
+                         indexing, config)
+    x_index = np.concatenate([indexing.q_index, plant.num_positions(hand) + indexing.v_index
+                              - indexing.v_index.min()]) - indexing.q_index.min()
+    state_map = builder.AddNamedSystem("hand_state_map", MatrixGain(_permutation(x_index, 32)))
+    builder.Connect(plant.get_state_output_port(hand), state_map.get_input_port())
+    if config.with_skin:
+        skin = builder.AddNamedSystem("tactile_skin", TactileSkin(plant, layout, config.skin, hand))
+        builder.Connect(plant.get_contact_results_output_port(), skin.GetInputPort("contact_results"))
+        builder.Connect(plant.get_body_poses_output_port(), skin.GetInputPort("body_poses"))
+        station.skin = skin
+    penetration = builder.AddNamedSystem("object_penetration", ObjectPenetration(plant, object_body, hand))
+    builder.Connect(scene_graph.get_query_output_port(), penetration.get_input_port())
+    station._systems = dict(sanitizer=sanitizer, state_map=state_map, penetration=penetration)
+    return station
+
+
+def build_sim_station(config: StationConfig | None = None, meshcat=None,
+                      object_spec: ObjectSpec | None = None) -> SimStation:
+    """Build the sim station as a Diagram with the ports in the module docstring."""
+    config = config or StationConfig()
+    builder = DiagramBuilder()
+    station = add_sim_station(builder, config, object_spec)
+    s = station._systems
+    plant, scene_graph = station.plant, station.scene_graph
+    builder.ExportInput(s["sanitizer"].GetInputPort("position_command"), "hand.position_command")
+    builder.ExportOutput(s["state_map"].get_output_port(), "hand.state")
+    builder.ExportOutput(s["sanitizer"].GetOutputPort("position_commanded"), "hand.position_commanded")
+    if station.skin is not None:
+        builder.ExportOutput(station.skin.GetOutputPort("tactile"), "hand.tactile")
+        builder.ExportOutput(station.skin.GetOutputPort("unsensed_force"), "hand.unsensed_force")
+    else:
+        from pydrake.systems.primitives import ConstantVectorSource
+
+        zeros = builder.AddNamedSystem("no_skin", ConstantVectorSource(np.zeros(station.layout.num_values)))
+        builder.ExportOutput(zeros.get_output_port(), "hand.tactile")
+    builder.ExportOutput(plant.get_state_output_port(station.object_model), "object.state")
+    builder.ExportOutput(s["penetration"].get_output_port(), "object.penetration")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    if meshcat is not None:
+        from plant.meshcat_skin import add_meshcat
+        add_meshcat(builder, station, meshcat)
+    station.diagram = builder.Build()
+    station.diagram.set_name("sim_station")
+    return station
+
+
+__all__ = ["StationConfig", "SimStation", "build_sim_station", "add_sim_station", "hand_root_pose",
+           "CONTACT_MODELS", "fig"]

@@ -1,0 +1,190 @@
+"""TactileSkin: the plant's contact results as 3-axis force per taxel, sampled at the skin rate.
+
+Every contact force acting on a skinned hand body is split over that body's taxels by a
+Gaussian spread of the silicone layer. For a contact at point ``p`` (body frame) carrying force
+``f`` (on the hand),
+
+    w_k = exp(-|p - p_k|^2 / (2 sigma^2))   for taxels k on the body with |p - p_k| < r_cut
+    f_k = f * w_k / sum_j w_j
+
+so ``sum_k f_k = f`` exactly: the force on each body is conserved. Contacts farther than
+``r_cut`` from every taxel of the body (the back of a link, a gap between patches) are not
+sensed; their force is reported on the ``unsensed_force`` output. Point contacts contribute
+one point each; a hydroelastic contact surface is split by face, in proportion to pressure x
+area, before the spread. A taxel reads its force in its own frame as
+``(s1, s2, f_n) = (f_k . t1, f_k . t2, -f_k . n)``: shear along t1, t2 and the pressing normal
+force (positive when pushed into the skin), newtons.
+"""
+
+
+from dataclasses import dataclass
+from typing import Dict, List, Tuple
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import ContactResults
+from pydrake.multibody.tree import BodyIndex as _BodyIndex
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+@dataclass
+class SkinConfig:
+    """Sampling and sensor model of the skin (noise, bias and saturation off by default)."""
+
+    rate: float = 100.0  # Hz
+    sigma: float = 0.003  # m, spread of a contact over neighbouring taxels
+    cutoff: float = 0.0075  # m, beyond this distance from every taxel a contact is not sensed
+    noise_std: float = 0.0  # N, white noise per axis and sample
+    bias_std: float = 0.0  # N, constant offset per axis drawn once per run
+    saturation: float = 0.0  # N, clip per axis (0: none)
+    seed: int = 0
+
+
+def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: np.ndarray,
+                       sigma: float, cutoff: float) -> Tuple[np.ndarray, np.ndarray]:
+    """Split forces (M,3) at points (M,3) over taxels (K,3) of one body.
+
+    Returns (taxel forces (K,3), unsensed force (3,)), all in the body frame.
+    """
+    d2 = ((points[:, None, :] - taxel_positions[None, :, :]) ** 2).sum(-1)  # (M, K)
+    w = np.exp(-d2 / (2 * sigma * sigma)) * (d2 < cutoff * cutoff)
+    total = w.sum(1, keepdims=True)
+    sensed = total[:, 0] > 0
+    w = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+    return w.T @ forces, forces[~sensed].sum(0)
+
+
+def to_taxel_frames(taxel_forces_B: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(K,3) forces on the hand in the body frame -> (K,3) readings (s1, s2, f_n)."""
+    local = np.einsum("kji,kj->ki", frames, taxel_forces_B)  # R_BT^T f
+    local[:, 2] *= -1.0
+    return local
+
+
+def from_taxel_frames(readings: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`to_taxel_frames`: readings (K,3) -> forces on the hand, body frame."""
+    local = np.array(readings, dtype=float).reshape(-1, 3).copy()
+    local[:, 2] *= -1.0
+    return np.einsum("kij,kj->ki", frames, local)
+
+
+class TactileSkin(LeafSystem):
+    """Drake system: ``contact_results`` and ``body_poses`` in, ``tactile`` (3N) out.
+
+    Output ``tactile`` holds the last sample (discrete state updated at ``config.rate``);
+    ``unsensed_force`` (3 per skinned body, world frame) holds force that reached a skinned
+    body away from its taxels at the last sample.
+    """
+
+    def __init__(self, plant, layout, config: SkinConfig | None = None, hand_model=None):
+        super().__init__()
+        self._config = config or SkinConfig()
+        self._layout = layout
+        self._frames = layout.frames
+        self._body_taxels: Dict[int, np.ndarray] = {}
+        self._body_order: List[int] = []
+        for name in layout.body_names:
+            body = plant.GetBodyByName(name, hand_model) if hand_model is not None else plant.GetBodyByName(name)
+            index = int(body.index())
+            self._body_taxels[index] = np.flatnonzero(layout.bodies == name)
+            self._body_order.append(index)
+        self._body_slot = {b: i for i, b in enumerate(self._body_order)}
+        self._body_of_geometry = {
+            geometry: index for index in self._body_order
+            for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
+        n = layout.num_values
+        self._rng = np.random.default_rng(self._config.seed)
+        self._bias = self._rng.normal(0.0, self._config.bias_std, n) if self._config.bias_std > 0 else np.zeros(n)
+        self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", plant.get_body_poses_output_port().Allocate())
+        self._state = self.DeclareDiscreteState(n + 3 * len(self._body_order))
+        period = 1.0 / self._config.rate
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("tactile", BasicVector(n), self._output_tactile,
+                                     {self.xd_ticket()})
+        self.DeclareVectorOutputPort("unsensed_force", BasicVector(3 * len(self._body_order)),
+                                     self._output_unsensed, {self.xd_ticket()})
+
+    @property
+    def layout(self):
+        return self._layout
+
+    # ------------------------------------------------------------------ contact gathering
+    def _gather(self, results: ContactResults, poses) -> Dict[int, List[Tuple[np.ndarray, np.ndarray]]]:
+        """World-frame (points (M,3), forces-on-body (M,3)) per skinned body."""
+        gathered: Dict[int, List[Tuple[np.ndarray, np.ndarray]]] = {}
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            p = np.asarray(info.contact_point()).reshape(1, 3)
+            f_B = np.asarray(info.contact_force()).reshape(1, 3)  # on body B
+            for body, f in ((int(info.bodyA_index()), -f_B), (int(info.bodyB_index()), f_B)):
+                if body in self._body_taxels:
+                    gathered.setdefault(body, []).append((p, f))
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            f_A = np.asarray(info.F_Ac_W().translational())
+            centroids, weights = _face_centroids_and_weights(surface)
+            if weights.sum() <= 0:
+                continue
+            share = weights / weights.sum()
+            body_A = self._body_of_geometry.get(surface.id_M())
+            body_B = self._body_of_geometry.get(surface.id_N())
+            for body, f in ((body_A, f_A), (body_B, -f_A)):
+                if body is not None and body in self._body_taxels:
+                    gathered.setdefault(body, []).append((centroids, share[:, None] * f[None, :]))
+        return gathered
+
+    # ------------------------------------------------------------------ events
+    def compute(self, results: ContactResults, poses) -> Tuple[np.ndarray, np.ndarray]:
+        """(tactile readings (N,3), unsensed forces (bodies,3) in the world frame)."""
+        readings = np.zeros((self._layout.num_taxels, 3))
+        unsensed = np.zeros((len(self._body_order), 3))
+        for body, items in self._gather(results, poses).items():
+            X_WB = poses[body]
+            R_BW = X_WB.rotation().inverse()
+            p_WB = X_WB.translation()
+            points_W = np.vstack([p for p, _ in items])
+            forces_W = np.vstack([f for _, f in items])
+            points_B = (R_BW.matrix() @ (points_W - p_WB).T).T
+            forces_B = (R_BW.matrix() @ forces_W.T).T
+            idx = self._body_taxels[body]
+            f_taxels, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[idx],
+                                                self._config.sigma, self._config.cutoff)
+            readings[idx] = to_taxel_frames(f_taxels, self._frames[idx])
+            unsensed[self._body_slot[body]] = X_WB.rotation().matrix() @ lost
+        return readings, unsensed
+
+    def _update(self, context, discrete_state):
+        results = self._contacts.Eval(context)
+        poses = self._poses.Eval(context)
+        readings, unsensed = self.compute(results, poses)
+        values = readings.reshape(-1)
+        c = self._config
+        if c.noise_std > 0 or c.bias_std > 0 or c.saturation > 0:
+            values = values + self._bias
+            if c.noise_std > 0:
+                values = values + self._rng.normal(0.0, c.noise_std, values.shape)
+            if c.saturation > 0:
+                values = np.clip(values, -c.saturation, c.saturation)
+        discrete_state.set_value(np.concatenate([values, unsensed.reshape(-1)]))
+
+    def _output_tactile(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().value()[: self._layout.num_values])
+
+    def _output_unsensed(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().value()[self._layout.num_values:])
+
+
+def _face_centroids_and_weights(surface) -> Tuple[np.ndarray, np.ndarray]:
+    """Face centroids (M,3) and pressure x area weights (M,) of a hydroelastic contact surface."""
+    if surface.is_triangle():
+        mesh, field = surface.tri_mesh_W(), surface.tri_e_MN()
+    else:
+        mesh, field = surface.poly_mesh_W(), surface.poly_e_MN()
+    m = mesh.num_elements()
+    centroids = np.array([mesh.element_centroid(f) for f in range(m)]).reshape(m, 3)
+    areas = np.array([mesh.area(f) for f in range(m)])
+    pressures = np.array([field.EvaluateCartesian(f, centroids[f]) for f in range(m)])
+    return centroids, np.clip(pressures, 0.0, None) * areas

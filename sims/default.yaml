@@ -1,0 +1,17 @@
+# The shipped default scenario (what `hybrid-ctrl demo` runs). Every key is optional;
+# missing keys take the defaults documented in hybrid_ctrl/scenario.py.
+station:
+  skin_layout: paper-384
+  object: potato_chip_cylinder
+  contact_model: point
+  time_step: 0.002
+  hand_height: 0.13
+  object_position: [0.07, 0.0]
+  skin: {rate: 100.0}
+randomization: {enabled: true, position_range: 0.01, cylinder_yaw_range: 10.0, yaw_range: 30.0, seed: 0}
+controller: scripted
+control_period: 0.01
+duration: 7.0
+meshcat: false
+recording: true
+output_dir: runs/latest
