@@ -15,7 +15,7 @@ def _hand_scene():
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    add_hand(plant)
+    add_hand(plant, scene_graph=scene_graph)
     plant.Finalize()
     diagram = builder.Build()
     return diagram, plant, scene_graph

@@ -1,4 +1,7 @@
-"""The project's own model of the right Allegro hand, generated as SDFormat from the figures.
+"""The project's own model of the right Allegro hand, generated from the figures.
+
+:func:`add_hand` builds it in a MultibodyPlant; :func:`hand_sdf` writes the same model as
+SDFormat for use elsewhere (``hybrid-ctrl info`` does not need it; tests check both agree).
 
 Geometry: the public description's primitive collision shapes (boxes for the palm and the
 phalanges, 12 mm spheres for the fingertips). The skin layouts place their taxels on these
@@ -152,27 +155,78 @@ def hand_sdf(contact: HandContact | None = None) -> str:
     return "\n".join(parts)
 
 
-def add_hand(plant, X_WRoot=None, contact: HandContact | None = None, gains: PdGains | None = None):
-    """Parse the hand into ``plant``, weld ``hand_root`` at ``X_WRoot`` and set PD gains.
+def _proximity_properties(contact: HandContact):
+    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
+                                  AddRigidHydroelasticProperties, ProximityProperties)
+    from pydrake.multibody.plant import CoulombFriction
 
-    Returns the model instance. Call before ``plant.Finalize()``.
+    props = ProximityProperties()
+    AddContactMaterial(dissipation=contact.hunt_crossley_dissipation,
+                       point_stiffness=contact.point_stiffness,
+                       friction=CoulombFriction(contact.mu_static, contact.mu_dynamic), properties=props)
+    if contact.compliant:
+        AddCompliantHydroelasticProperties(contact.mesh_resolution_hint, contact.hydroelastic_modulus, props)
+    else:
+        AddRigidHydroelasticProperties(contact.mesh_resolution_hint, props)
+    return props
+
+
+def _drake_shape(link: fig.LinkFigure):
+    from pydrake.geometry import Box, Sphere
+
+    return Sphere(link.size[0]) if link.shape == "sphere" else Box(*link.size)
+
+
+def add_hand(plant, X_WRoot=None, contact: HandContact | None = None, gains: PdGains | None = None,
+             scene_graph=None):
+    """Build the hand in ``plant`` from the figures (the same model as :func:`hand_sdf`),
+    weld ``hand_root`` at ``X_WRoot`` and set the PD gains. Returns the model instance.
+
+    Built through the MultibodyPlant API rather than the parser, so it needs no package map
+    (Drake's default map declares a remote package, which fails with networking disabled).
+    With ``scene_graph``, collisions among the wrist-side blocks (palm, knuckles, thumb
+    base), which touch by construction, are filtered. Call before ``plant.Finalize()``.
     """
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.tree import PdControllerGains
+    from pydrake.geometry import CollisionFilterDeclaration
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.tree import (FixedOffsetFrame, PdControllerGains, RevoluteJoint,
+                                        RotationalInertia, SpatialInertia, WeldJoint)
 
-    parser = Parser(plant)
-    (model,) = parser.AddModelsFromString(hand_sdf(contact), "sdf")
-    plant.WeldFrames(
-        plant.world_frame(),
-        plant.GetFrameByName("hand_root", model),
-        X_WRoot if X_WRoot is not None else RigidTransform(),
-    )
+    contact = contact or HandContact()
     gains = gains or PdGains()
-    for name in fig.JOINT_NAMES:
-        if not plant.HasJointActuatorNamed(name, model):
-            raise RuntimeError(f"joint {name} of the generated hand has no actuator")
-        plant.GetJointActuatorByName(name, model).set_controller_gains(PdControllerGains(p=gains.kp, d=gains.kd))
+    model = plant.AddModelInstance(MODEL_NAME)
+    props = _proximity_properties(contact)
+    registered = plant.geometry_source_is_registered()
+    bodies = {}
+    for link in fig.LINKS:
+        inertia = SpatialInertia.MakeFromCentralInertia(
+            link.mass, np.array(link.origin), RotationalInertia(*_inertia(link)))
+        body = plant.AddRigidBody(link.name, model, inertia)
+        bodies[link.name] = body
+        if registered:
+            X_BG = RigidTransform(np.array(link.origin))
+            shade = [0.95, 0.95, 0.95, 1] if link.shape == "sphere" else [0.15, 0.15, 0.15, 1]
+            plant.RegisterCollisionGeometry(body, X_BG, _drake_shape(link), f"{link.name}_collision", props)
+            plant.RegisterVisualGeometry(body, X_BG, _drake_shape(link), f"{link.name}_visual", np.array(shade))
+    root = plant.AddFrame(FixedOffsetFrame("hand_root", bodies["palm_link"].body_frame(),
+                                           RigidTransform(-np.array(fig.JOINTS[0].xyz)), model))
+    for joint in fig.JOINTS[1:]:
+        X_PJ = RigidTransform(RollPitchYaw(*joint.rpy), np.array(joint.xyz))
+        parent = bodies[joint.parent].body_frame()
+        child = bodies[joint.child].body_frame()
+        if not joint.revolute:
+            plant.AddJoint(WeldJoint(joint.name, parent, child, X_PJ))
+            continue
+        frame = plant.AddFrame(FixedOffsetFrame(f"{joint.name}_origin", parent, X_PJ, model))
+        revolute = plant.AddJoint(RevoluteJoint(joint.name, frame, child, np.array(joint.axis, float),
+                                                joint.lower, joint.upper, fig.DAMPING))
+        revolute.set_velocity_limits([-fig.VELOCITY_LIMIT], [fig.VELOCITY_LIMIT])
+        actuator = plant.AddJointActuator(joint.name, revolute, fig.EFFORT_LIMIT)
+        actuator.set_controller_gains(PdControllerGains(p=gains.kp, d=gains.kd))
+    plant.WeldFrames(plant.world_frame(), root, X_WRoot if X_WRoot is not None else RigidTransform())
+    if registered and scene_graph is not None:
+        group = plant.CollectRegisteredGeometries([bodies[n] for n in _BASE_GROUP])
+        scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(group))
     return model
 
 

@@ -6,7 +6,7 @@ Exported ports (the hardware station exports the same hand ports):
 port                       size  meaning
 =========================  ====  =====================================================
 hand.position_command (in)  16   joint targets joint_0..joint_15 (rad); clamped to the
-                                 joint limits, NaN entries hold their last valid value
+                                 joint limits, non-finite entries hold their last valid value
 hand.state                  32   q then v, joint order
 hand.position_commanded     16   the command actually applied (after clamping)
 hand.tactile                3N   taxel k at [3k:3k+3] = (shear t1, shear t2, normal), N
@@ -179,7 +179,7 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=config.time_step, contact_model=config.contact_model,
                              discrete_contact_approximation="sap"), builder)
-    hand = add_hand(plant, hand_root_pose(config.hand_height), config.hand_contact, config.gains)
+    hand = add_hand(plant, hand_root_pose(config.hand_height), config.hand_contact, config.gains, scene_graph)
     _add_desk(plant, config.desk_friction)
     object_model, object_body = add_object(plant, spec, config.object_resolution_hint)
     plant.Finalize()

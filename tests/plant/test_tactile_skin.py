@@ -1,0 +1,122 @@
+"""TactileSkin on the real plant: force conservation, shear, sampling and the sensor model."""
+import numpy as np
+import pytest
+from pydrake.geometry import AddCompliantHydroelasticProperties, AddContactMaterial, ProximityProperties, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, ExternallyAppliedSpatialForce,
+                                     MultibodyPlantConfig)
+from pydrake.multibody.tree import SpatialInertia
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
+from pydrake.common.value import AbstractValue
+
+from plant.hand_model import HandIndexing, add_hand
+from plant.skin_layout import load_layout
+from plant.tactile_skin import SkinConfig, TactileSkin, from_taxel_frames, spread_over_taxels
+
+MASS, RADIUS, PUSH_DOWN = 0.05, 0.008, 1.5  # kg, m, N
+
+
+def _pad_up_scene(contact_model, tangential=0.0, skin_config=None):
+    """Hand with its pads facing up (+z), a small sphere resting on a palm patch and pushed
+    down with PUSH_DOWN (and sideways with ``tangential``) at its lowest point."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=0.002, contact_model=contact_model,
+                             discrete_contact_approximation="sap"), builder)
+    hand = add_hand(plant, RigidTransform(RotationMatrix.MakeYRotation(-np.pi / 2), [0, 0, 0.2]),
+                    scene_graph=scene_graph)
+    ball = plant.AddRigidBody("ball", plant.AddModelInstance("ball"), SpatialInertia.SolidSphereWithMass(MASS, RADIUS))
+    props = ProximityProperties()
+    AddContactMaterial(dissipation=20.0, point_stiffness=2e3, friction=CoulombFriction(1.0, 1.0), properties=props)
+    AddCompliantHydroelasticProperties(0.004, 2e5, props)
+    plant.RegisterCollisionGeometry(ball, RigidTransform(), Sphere(RADIUS), "ball", props)
+    plant.Finalize()
+    layout = load_layout("paper-384")
+    skin = builder.AddSystem(TactileSkin(plant, layout, skin_config or SkinConfig(), hand))
+    builder.Connect(plant.get_contact_results_output_port(), skin.GetInputPort("contact_results"))
+    builder.Connect(plant.get_body_poses_output_port(), skin.GetInputPort("body_poses"))
+    force = ExternallyAppliedSpatialForce()
+    force.body_index = ball.index()
+    force.p_BoBq_B = [0, 0, -RADIUS]
+    force.F_Bq_W = SpatialForce(np.zeros(3), [tangential, 0.0, -PUSH_DOWN])
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make([force])))
+    builder.Connect(source.get_output_port(), plant.get_applied_spatial_force_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    indexing = HandIndexing(plant, hand)
+    plant.get_desired_state_input_port(hand).FixValue(plant_context, np.zeros(32))
+    patch = np.flatnonzero(layout.patches == "palm_1")
+    centre_B = layout.positions[patch].mean(0)
+    X_WP = plant.GetBodyByName("palm_link").EvalPoseInWorld(plant_context)
+    p = X_WP.multiply(centre_B) + [0.001, 0.0012, RADIUS - 0.0005]
+    plant.SetFreeBodyPose(plant_context, ball, RigidTransform(p))
+    del indexing
+    return simulator, plant, skin, layout, ball
+
+
+def _settle(simulator, seconds=0.6):
+    simulator.AdvanceTo(simulator.get_context().get_time() + seconds)
+    context = simulator.get_context()
+    return context
+
+
+@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
+def test_taxel_forces_sum_to_the_known_press_force(contact_model):
+    simulator, plant, skin, layout, _ = _pad_up_scene(contact_model)
+    context = _settle(simulator)
+    readings = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(context)).reshape(-1, 3)
+    expected = MASS * 9.81 + PUSH_DOWN
+    palm = layout.bodies == "palm_link"
+    assert readings[palm, 2].sum() == pytest.approx(expected, rel=0.03)
+    assert np.abs(readings[~palm]).max() == 0.0
+    assert (readings[palm, 2] > 1e-3).sum() >= 4  # spread over neighbouring taxels
+    # the vector sum, back in the palm's frame, is the contact force on the palm
+    f_B = from_taxel_frames(readings[palm], layout.frames[palm]).sum(0)
+    X_WP = plant.GetBodyByName("palm_link").EvalPoseInWorld(plant.GetMyContextFromRoot(context))
+    np.testing.assert_allclose(X_WP.rotation().multiply(f_B), [0, 0, -expected], atol=0.03 * expected)
+
+
+@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
+def test_a_tangential_push_shows_up_as_shear_not_normal_force(contact_model):
+    push = 0.6
+    simulator, plant, skin, layout, _ = _pad_up_scene(contact_model, tangential=push)
+    context = _settle(simulator)
+    readings = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(context)).reshape(-1, 3)
+    palm = layout.bodies == "palm_link"
+    assert readings[palm, 2].sum() == pytest.approx(MASS * 9.81 + PUSH_DOWN, rel=0.03)
+    # palm taxel frame: t1 = palm +z (toward the fingers) = world -x with the pads up
+    shear_world_x = -readings[palm, 0].sum()
+    assert shear_world_x == pytest.approx(push, rel=0.03)
+    assert abs(readings[palm, 1].sum()) < 0.03 * push
+
+
+def test_readings_are_sampled_at_the_skin_rate():
+    simulator, plant, skin, layout, _ = _pad_up_scene("point", skin_config=SkinConfig(rate=50.0))
+    simulator.AdvanceTo(0.502)
+    first = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(simulator.get_context())).copy()
+    simulator.AdvanceTo(0.518)  # before the next 20 ms sample: held
+    held = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(simulator.get_context()))
+    np.testing.assert_array_equal(first, held)
+
+
+def test_noise_bias_and_saturation_when_enabled():
+    config = SkinConfig(noise_std=0.01, bias_std=0.02, saturation=0.05, seed=3)
+    simulator, plant, skin, layout, _ = _pad_up_scene("point", skin_config=config)
+    context = _settle(simulator)
+    values = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(context))
+    assert np.abs(values).max() <= 0.05 + 1e-12
+    assert np.count_nonzero(values) > 0.9 * values.size  # noise and bias everywhere
+
+
+def test_spread_conserves_force_and_reports_unsensed_contacts():
+    taxels = np.array([[0.0, 0, 0], [0.0047, 0, 0], [0.0094, 0, 0]])
+    points = np.array([[0.002, 0, 0], [0.05, 0, 0]])
+    forces = np.array([[0.1, 0.2, -1.0], [0, 0, -0.5]])
+    per_taxel, unsensed = spread_over_taxels(points, forces, taxels, sigma=0.003, cutoff=0.0075)
+    np.testing.assert_allclose(per_taxel.sum(0), forces[0])
+    np.testing.assert_allclose(unsensed, forces[1])
