@@ -1,0 +1,56 @@
+"""Real-time factor of the sim station during the scripted grasp, with and without the skin.
+
+    python benchmarks/station.py [--duration 5] [--repeats 2] [--object potato_chip_cylinder]
+
+Prints JSON: for each contact model, ``rtf_with_skin``, ``rtf_without_skin`` (simulated
+seconds per wall-clock second, best of the repeats) and ``skin_overhead`` (the fraction the
+skin adds to the step time). Runs with and without the skin alternate, so both see the
+same machine load.
+"""
+
+import argparse
+import copy
+import json
+import os
+import platform
+
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.scenario import load_scenario
+
+MODELS = ("point", "hydroelastic_with_fallback")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=5.0)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--object", default="potato_chip_cylinder")
+    args = parser.parse_args()
+    base = load_scenario()
+    base.recording = False
+    base.duration = args.duration
+    base.station.object = args.object
+    base.randomization.enabled = False
+    out = {"object": args.object, "duration": args.duration, "time_step": base.station.time_step,
+           "skin_rate": base.station.skin.rate, "default_contact_model": base.station.contact_model,
+           "cpu_count": os.cpu_count(), "machine": platform.machine()}
+    for model in MODELS:
+        walls = {True: [], False: []}
+        lift = None
+        for _ in range(args.repeats):
+            for with_skin in (True, False):
+                scenario = copy.deepcopy(base)
+                scenario.station.contact_model = model
+                scenario.station.with_skin = with_skin
+                summary = run_episode(scenario)
+                walls[with_skin].append(summary["wall_time"])
+                if with_skin:
+                    lift = summary["lift"]
+        with_skin, without = min(walls[True]), min(walls[False])
+        out[model] = {"rtf_with_skin": args.duration / with_skin, "rtf_without_skin": args.duration / without,
+                      "skin_overhead": with_skin / without - 1.0, "lift_m": lift}
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+"""The command line, run as a user would (in-process through main())."""
+import json
+
+import pytest
+
+from hybrid_ctrl.cli import main
+
+
+def test_info_json_describes_hand_and_skin(capsys):
+    assert main(["info", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [j["name"] for j in data["hand"]["joints"]] == [f"joint_{i}" for i in range(16)]
+    assert data["hand"]["joints"][12]["lower"] == pytest.approx(0.263)
+    skin = data["skin"]
+    assert (skin["layout"], skin["taxels"], skin["values"]) == ("paper-384", 384, 1152)
+    assert skin["segments"] == {"DP": 96, "MP": 64, "PP1": 64, "PP2": 48, "palm": 112}
+    assert {"paper-384", "xela-368"} <= set(skin["available"])
+
+
+def test_info_for_the_xela_layout(capsys):
+    assert main(["info", "--json", "--layout", "xela-368"]) == 0
+    assert json.loads(capsys.readouterr().out)["skin"]["taxels"] == 368
+
+
+def test_simulate_writes_a_summary_and_a_recording(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["simulate", "--object", "sponge", "--controller", "scripted", "--duration", "3.2",
+                 "--out", str(out)])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["object"] == "sponge" and summary["soft"] is True
+    assert summary["peak_total_normal_force"] > 0.2  # the pinch touches the sponge by 3 s
+    assert summary["compression_peak_mm"] > 0.0
+    assert set(summary["final_pose"]) == {"xyz", "quaternion_wxyz", "tilt_deg"}
+    assert (out / "recording.html").stat().st_size > 10_000
+
+
+def test_bad_object_name_is_a_clear_error(capsys):
+    assert main(["simulate", "--object", "teapot", "--duration", "0.1", "--out", "/tmp/unused"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown object 'teapot'" in err and "plastic_tube" in err
