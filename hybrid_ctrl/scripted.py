@@ -4,7 +4,8 @@ then lift it toward the palm. Privileged: it reads the object's initial pose and
 Fingertip targets come from Drake's ``InverseKinematics`` on a kinematics-only copy of the
 hand: the thumb tip on the wrist side of the object, the index and middle tips on the finger
 side, at the object's mid-height, each sphere ``squeeze`` metres inside the surface (the PD
-error that makes the grip force); the lift raises the same pinch by ``lift`` metres. Joint
+error that makes the grip force); the lift raises the same pinch until the object's top is
+``palm_clearance`` below the palm. Joint
 targets are interpolated linearly between the keyframes (``open -> pre-pinch -> pinch ->
 lift -> hold``). This is the station's smoke-test motion; the full demonstrator (precision
 to power grasp, label-aware) is a later piece of work.
@@ -21,13 +22,15 @@ from plant import allegro_figures as fig
 from plant.objects import ObjectSpec
 
 TIP_RADIUS = fig.link("link_3_tip").size[0]
+_PALM = fig.link("palm_link")
+PALM_PAD_DEPTH = _PALM.origin[0] + _PALM.size[0] / 2  # palm pad surface below the hand root (m)
 
 
 @dataclass
 class ScriptedGraspConfig:
     squeeze: float = 0.006  # m, tip sphere inside the object's surface at the pinch
     approach: float = 0.015  # m, extra opening before the pinch
-    lift: float = 0.035  # m
+    palm_clearance: float = 0.004  # m, object top below the palm surface after the lift
     t_open: float = 0.5  # s, keyframe times
     t_pre: float = 1.5
     t_pinch: float = 3.0
@@ -96,7 +99,9 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float,
     ok = True
     q_pinch, s1 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, c.squeeze), q_open)
     q_pre, s2 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, -c.approach), q_pinch)
-    lifted = np.asarray(p_WO) + np.array([0.0, 0.0, c.lift])
+    palm_z = hand_height - PALM_PAD_DEPTH
+    lift = max(0.0, palm_z - c.palm_clearance - spec.half_height - p_WO[2])
+    lifted = np.asarray(p_WO) + np.array([0.0, 0.0, lift])
     q_lift, s3 = solve_tip_ik(plant, indexing, pinch_targets(spec, lifted, c.squeeze), q_pinch)
     ok = s1 and s2 and s3
     for q in (q_pre, q_pinch, q_lift):  # the unused ring finger stays open
