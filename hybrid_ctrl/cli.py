@@ -14,8 +14,15 @@ from pathlib import Path
 
 from plant.config import ConfigError
 
-# Sub-commands contributed by other modules: each exposes add_parser(subparsers).
-EXTRA_COMMANDS = ("hybrid_ctrl.commands.emulate_hardware",)
+
+
+def _extra_commands():
+    """Sub-command modules in ``hybrid_ctrl/commands/``: each exposes add_parser(subparsers)."""
+    import pkgutil
+
+    import hybrid_ctrl.commands as package
+
+    return sorted(f"{package.__name__}.{m.name}" for m in pkgutil.iter_modules(package.__path__))
 
 
 def info(layout_name: str = "paper-384", catalog: str | None = None) -> dict:
@@ -134,14 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None)
     p.set_defaults(func=_cmd_demo)
 
-    for module_name in EXTRA_COMMANDS:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as error:
-            if error.name != module_name:
-                raise
-            continue
-        module.add_parser(sub)
+    for module_name in _extra_commands():
+        importlib.import_module(module_name).add_parser(sub)
     return parser
 
 

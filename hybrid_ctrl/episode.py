@@ -20,7 +20,11 @@ from pydrake.systems.primitives import VectorLogSink
 from hybrid_ctrl import __version__
 from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.scripted import JointTrajectorySource, scripted_keyframes
+from hybrid_ctrl.success import evaluate_grasp
 from plant.station import build_sim_station
+
+
+FINGER_FORCE_ORDER = ("index", "middle", "ring", "thumb", "palm")
 
 
 def _quat_tilt_deg(q_wxyz: np.ndarray) -> float:
@@ -31,9 +35,14 @@ def _quat_tilt_deg(q_wxyz: np.ndarray) -> float:
 
 
 def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial: int = 0,
-                meshcat=None) -> dict:
+                meshcat=None, record: bool = False) -> dict:
     """Simulate ``scenario`` once (trial ``trial`` of its pose randomisation) and return the
-    summary; with ``out_dir`` also write ``summary.json`` and ``recording.html`` there."""
+    summary; with ``out_dir`` also write ``summary.json`` and ``recording.html`` there.
+
+    With ``record`` the summary also holds ``trajectory``: arrays sampled at the control
+    period (``time`` (T,), ``q_measured`` and ``q_commanded`` (T,16), ``tactile`` (T,3N),
+    ``object_pose`` (T,7) as [qw qx qy qz x y z], ``finger_force`` (T,5) total normal force on
+    index, middle, ring, thumb, palm) — not written to summary.json."""
     st = scenario.station
     if meshcat is None and (scenario.meshcat or (out_dir is not None and scenario.recording)):
         from plant.meshcat_skin import start_meshcat
@@ -50,7 +59,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
                                         JointTrajectorySource(times, knots, scenario.control_period))
     builder.Connect(controller.get_output_port(), station.diagram.GetInputPort("hand.position_command"))
     logs = {}
-    for port in ("hand.tactile", "object.state", "object.penetration", "hand.state"):
+    for port in ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded"):
         sink = builder.AddNamedSystem(f"log:{port}", VectorLogSink(
             station.diagram.GetOutputPort(port).size(), scenario.control_period))
         builder.Connect(station.diagram.GetOutputPort(port), sink.get_input_port())
@@ -76,6 +85,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     obj = log("object.state")
     penetration = log("object.penetration")[0]
     final_q = obj[:7, -1]
+    outcome = evaluate_grasp(spec, final_q[4:7], final_q[:4], st.hand_height)
     summary = {
         "version": __version__,
         "object": spec.name,
@@ -94,6 +104,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         "final_pose": {"xyz": final_q[4:7].tolist(), "quaternion_wxyz": final_q[:4].tolist(),
                        "tilt_deg": _quat_tilt_deg(final_q[:4])},
         "lift": float(final_q[6] - spec.half_height),
+        **outcome.as_dict(),
         "peak_total_normal_force": float(normal_total.max()),
         "final_total_normal_force": float(normal_total[-1]),
         "soft": spec.soft,
@@ -109,4 +120,14 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
             save_recording(meshcat, out / "recording.html")
             summary["recording"] = str(out / "recording.html")
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if record:
+        fingers = station.layout.fingers
+        summary["trajectory"] = {
+            "time": logs["hand.state"].FindLog(context).sample_times(),
+            "q_measured": log("hand.state")[:16].T,
+            "q_commanded": log("hand.position_commanded").T,
+            "tactile": log("hand.tactile").T,
+            "object_pose": obj[:7].T,
+            "finger_force": np.stack([tactile[fingers == f, 2, :].sum(0) for f in FINGER_FORCE_ORDER], 1),
+        }
     return summary
