@@ -1,0 +1,255 @@
+"""LeafSystems between LCM messages and the station's vectors, and a gated LCM publisher.
+
+Every *decoder* outputs a ``stamp`` vector ``[received, utime_s, valid]``: ``received`` 1 once
+any message arrived, ``utime_s`` the message's ``utime`` in seconds, ``valid`` 1 when the
+latest message decoded and matches what the receiver expects (16 joints; the skin layout's
+fingerprint and taxel count). The watchdog (:mod:`plant.watchdog`) reads only stamps.
+
+Joint vectors on the project side are in project order; messages are in the driver's order
+(:class:`plant.joint_order.JointOrder`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from drake import lcmt_allegro_command, lcmt_allegro_status
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from plant.joint_order import JointOrder
+from plant.lcm_tactile import fast_copy, lcmt_skin_frame, make_skin_frame, tolerant
+
+NUM_JOINTS = 16
+STAMP_SIZE = 3
+TolerantStatus = tolerant(lcmt_allegro_status)
+TolerantCommand = tolerant(lcmt_allegro_command)
+TolerantSkinFrame = tolerant(lcmt_skin_frame)
+AllegroStatus = fast_copy(lcmt_allegro_status)  # what the encoders make (cheap to copy)
+AllegroCommand = fast_copy(lcmt_allegro_command)
+
+
+def _utime(context) -> int:
+    return int(round(context.get_time() * 1e6))
+
+
+def _ok(msg) -> bool:
+    return getattr(msg, "decode_error", None) is None
+
+
+class AllegroStatusDecoder(LeafSystem):
+    """``lcmt_allegro_status`` -> ``state`` (32: q then v), ``position_commanded_measured``
+    (16, what the driver reports it is tracking) and ``stamp``. Before the first valid
+    message, q = ``q_default`` and v = 0."""
+
+    def __init__(self, order: JointOrder, q_default):
+        super().__init__()
+        self._order = order
+        self._q0 = np.asarray(q_default, dtype=float).copy()
+        self._msg = self.DeclareAbstractInputPort("lcmt_allegro_status",
+                                                  AbstractValue.Make(TolerantStatus()))
+        self.DeclareVectorOutputPort("state", 2 * NUM_JOINTS, self._state)
+        self.DeclareVectorOutputPort("position_commanded_measured", NUM_JOINTS, self._commanded)
+        self.DeclareVectorOutputPort("stamp", STAMP_SIZE, self._stamp)
+
+    def _valid(self, msg) -> bool:
+        return (_ok(msg) and msg.num_joints == NUM_JOINTS
+                and len(msg.joint_position_measured) == NUM_JOINTS
+                and len(msg.joint_velocity_estimated) == NUM_JOINTS
+                and len(msg.joint_position_commanded) == NUM_JOINTS)
+
+    def _state(self, context, output):
+        msg = self._msg.Eval(context)
+        if self._valid(msg):
+            q = self._order.to_project(msg.joint_position_measured)
+            v = self._order.to_project(msg.joint_velocity_estimated)
+        else:
+            q, v = self._q0, np.zeros(NUM_JOINTS)
+        output.SetFromVector(np.concatenate([q, v]))
+
+    def _commanded(self, context, output):
+        msg = self._msg.Eval(context)
+        ok = self._valid(msg)
+        output.SetFromVector(self._order.to_project(msg.joint_position_commanded) if ok else self._q0)
+
+    def _stamp(self, context, output):
+        msg = self._msg.Eval(context)
+        received = msg.utime != 0 or not _ok(msg) or msg.num_joints != 0
+        output.SetFromVector([float(received), msg.utime * 1e-6, float(self._valid(msg))])
+
+
+class AllegroStatusEncoder(LeafSystem):
+    """``state`` (32) and ``position_commanded`` (16), project order -> ``lcmt_allegro_status``
+    in driver order, stamped with the context time. Torques are reported as zeros."""
+
+    def __init__(self, order: JointOrder):
+        super().__init__()
+        self._order = order
+        self._state = self.DeclareVectorInputPort("state", 2 * NUM_JOINTS)
+        self._cmd = self.DeclareVectorInputPort("position_commanded", NUM_JOINTS)
+        self.DeclareAbstractOutputPort("lcmt_allegro_status",
+                                       lambda: AbstractValue.Make(AllegroStatus()), self._calc)
+
+    def _calc(self, context, output):
+        x = self._state.Eval(context)
+        msg = AllegroStatus()
+        msg.utime = _utime(context)
+        msg.num_joints = NUM_JOINTS
+        msg.joint_position_measured = self._order.to_driver(x[:NUM_JOINTS]).tolist()
+        msg.joint_velocity_estimated = self._order.to_driver(x[NUM_JOINTS:]).tolist()
+        msg.joint_position_commanded = self._order.to_driver(self._cmd.Eval(context)).tolist()
+        msg.joint_torque_commanded = [0.0] * NUM_JOINTS
+        output.set_value(msg)
+
+
+class AllegroCommandEncoder(LeafSystem):
+    """``position_command`` (16, project order) -> ``lcmt_allegro_command`` (driver order, no
+    torques), stamped with the context time."""
+
+    def __init__(self, order: JointOrder):
+        super().__init__()
+        self._order = order
+        self._cmd = self.DeclareVectorInputPort("position_command", NUM_JOINTS)
+        self.DeclareAbstractOutputPort("lcmt_allegro_command",
+                                       lambda: AbstractValue.Make(AllegroCommand()), self._calc)
+
+    def _calc(self, context, output):
+        msg = AllegroCommand()
+        msg.utime = _utime(context)
+        msg.num_joints = NUM_JOINTS
+        msg.joint_position = self._order.to_driver(self._cmd.Eval(context)).tolist()
+        msg.num_torques = 0
+        msg.joint_torque = []
+        output.set_value(msg)
+
+
+class AllegroCommandDecoder(LeafSystem):
+    """``lcmt_allegro_command`` (driver order) -> ``position_command`` (16, project order).
+    NaN until a valid command arrives (the sim station holds its last target on NaN), and for
+    a malformed one; ``stamp`` as the other decoders."""
+
+    def __init__(self, order: JointOrder):
+        super().__init__()
+        self._order = order
+        self._msg = self.DeclareAbstractInputPort("lcmt_allegro_command",
+                                                  AbstractValue.Make(TolerantCommand()))
+        self.DeclareVectorOutputPort("position_command", NUM_JOINTS, self._calc)
+        self.DeclareVectorOutputPort("stamp", STAMP_SIZE, self._stamp)
+
+    def _valid(self, msg) -> bool:
+        return _ok(msg) and msg.num_joints == NUM_JOINTS and len(msg.joint_position) == NUM_JOINTS
+
+    def _calc(self, context, output):
+        msg = self._msg.Eval(context)
+        ok = self._valid(msg)
+        output.SetFromVector(self._order.to_project(msg.joint_position) if ok
+                             else np.full(NUM_JOINTS, np.nan))
+
+    def _stamp(self, context, output):
+        msg = self._msg.Eval(context)
+        received = msg.utime != 0 or not _ok(msg) or msg.num_joints != 0
+        output.SetFromVector([float(received), msg.utime * 1e-6, float(self._valid(msg))])
+
+
+class SkinFrameDecoder(LeafSystem):
+    """``lcmt_skin_frame`` -> ``tactile`` (3N) and ``stamp``. A frame whose layout fingerprint
+    or taxel count differs from the expected layout, or that did not decode, gives zeros and
+    ``valid`` = 0: never a mis-shaped or mis-ordered vector."""
+
+    def __init__(self, num_taxels: int, fingerprint: str):
+        super().__init__()
+        self._n, self._fingerprint = int(num_taxels), str(fingerprint)
+        self._msg = self.DeclareAbstractInputPort("lcmt_skin_frame",
+                                                  AbstractValue.Make(TolerantSkinFrame()))
+        self.DeclareVectorOutputPort("tactile", 3 * self._n, self._calc)
+        self.DeclareVectorOutputPort("stamp", STAMP_SIZE, self._stamp)
+
+    def _valid(self, msg) -> bool:
+        return (_ok(msg) and msg.layout_fingerprint == self._fingerprint
+                and msg.num_taxels == self._n and np.size(msg.force) == 3 * self._n)
+
+    def _calc(self, context, output):
+        msg = self._msg.Eval(context)
+        output.SetFromVector(msg.values() if self._valid(msg) else np.zeros(3 * self._n))
+
+    def _stamp(self, context, output):
+        msg = self._msg.Eval(context)
+        received = msg.utime != 0 or not _ok(msg) or msg.num_taxels != 0
+        output.SetFromVector([float(received), msg.utime * 1e-6, float(self._valid(msg))])
+
+
+class SkinFrameEncoder(LeafSystem):
+    """``tactile`` (3N) -> ``lcmt_skin_frame``, sampled every ``period`` into abstract state
+    (a sensor frame). Input ``freeze`` (1) > 0.5 keeps the previous frame, utime included
+    (a hung sensor); ``corrupt_fingerprint`` (1) > 0.5 sends ``bad_fingerprint`` instead."""
+
+    def __init__(self, layout_name: str, fingerprint: str, num_taxels: int, period: float,
+                 bad_fingerprint: str = "0000000000000000"):
+        super().__init__()
+        self._name, self._fingerprint, self._bad = layout_name, fingerprint, bad_fingerprint
+        self._n = int(num_taxels)
+        self._tactile = self.DeclareVectorInputPort("tactile", 3 * self._n)
+        self._freeze = self.DeclareVectorInputPort("freeze", 1)
+        self._corrupt = self.DeclareVectorInputPort("corrupt_fingerprint", 1)
+        self._frame = self.DeclareAbstractState(AbstractValue.Make(lcmt_skin_frame()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._sample)
+        self.DeclareStateOutputPort("lcmt_skin_frame", self._frame)
+
+    def _sample(self, context, state):
+        if self._freeze.Eval(context)[0] > 0.5 and context.get_abstract_state(0).get_value().utime:
+            return
+        corrupt = self._corrupt.Eval(context)[0] > 0.5
+        frame = make_skin_frame(_utime(context), self._name,
+                                self._bad if corrupt else self._fingerprint,
+                                self._tactile.Eval(context))
+        state.get_mutable_abstract_state(self._frame).set_value(frame)
+
+
+PACING_LEAD = 1e-4  # s
+
+
+def declare_pacing_event(system: LeafSystem, period: float, offset: float,
+                         lead: float = PACING_LEAD) -> None:
+    """A no-op periodic update ``lead`` before each ``k*period + offset``.
+
+    Drake's real-time pacing waits for the wall clock at the *start* of a step; a publish
+    event at time t runs at the *end* of the step that reaches t, i.e. right after the
+    previous step's updates, up to a whole gap early (measured: 5.8 ms early with an update
+    4 ms before). An update event just before t starts a step there, so the publish at t
+    happens about ``lead`` early, whatever else the diagram does."""
+    from pydrake.systems.framework import EventStatus
+
+    start = offset - lead if offset >= lead else offset + period - lead
+    system.DeclarePeriodicUnrestrictedUpdateEvent(period, start, lambda c, s: EventStatus.DidNothing())
+
+
+class GatedLcmPublisher(LeafSystem):
+    """Publishes its ``message`` input (an lcm-gen style object) on ``channel`` every
+    ``period`` (at times k*period + offset) while input ``enable`` (1) is > 0.5.
+
+    Drake's ``LcmPublisherSystem`` publishes at every period unconditionally; a watchdog has
+    to be able to *not* send. Publishing is a periodic publish event, so it has no effect on
+    the diagram's state; with ``pace`` a pacing event (:func:`declare_pacing_event`) keeps it
+    on the wall clock in real time. Keeps a count of messages sent (``num_published``)."""
+
+    def __init__(self, channel: str, lcm, period: float, offset: float = 0.0,
+                 message_type=lcmt_skin_frame, pace: bool = True):
+        super().__init__()
+        self._channel, self._lcm = channel, lcm
+        self._msg = self.DeclareAbstractInputPort("message", AbstractValue.Make(message_type()))
+        self._enable = self.DeclareVectorInputPort("enable", 1)
+        self.DeclarePeriodicPublishEvent(period, offset, self._publish)
+        if pace:
+            declare_pacing_event(self, period, offset)
+        self.num_published = 0
+        self.publish_wall_times = None  # set to a list to record time.perf_counter() per send
+
+    def _publish(self, context):
+        if self._enable.Eval(context)[0] <= 0.5:
+            return
+        msg = self._msg.Eval(context)
+        self._lcm.Publish(self._channel, msg.encode(), context.get_time())
+        self.num_published += 1
+        if self.publish_wall_times is not None:
+            import time
+
+            self.publish_wall_times.append(time.perf_counter())
