@@ -54,7 +54,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
 
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)
-    times, knots, ik_ok = scripted_keyframes(spec, p_WO, st.hand_height)
+    times, knots, ik_ok = scripted_keyframes(spec, p_WO, st.hand_height, yaw, scenario.scripted)
     controller = builder.AddNamedSystem("controller",
                                         JointTrajectorySource(times, knots, scenario.control_period))
     builder.Connect(controller.get_output_port(), station.diagram.GetInputPort("hand.position_command"))

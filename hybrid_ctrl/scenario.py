@@ -22,6 +22,7 @@ from plant.config import ConfigError, load_typed
 from plant.objects import ObjectSpec, load_catalog
 from plant.skin_layout import available_layouts
 from plant.station import CONTACT_MODELS, StationConfig
+from hybrid_ctrl.scripted import ScriptedGraspConfig
 
 CONTROLLERS = ("scripted",)
 
@@ -58,8 +59,9 @@ class Scenario:
     station: StationConfig = field(default_factory=StationConfig)
     randomization: PoseRandomization = field(default_factory=PoseRandomization)
     controller: str = "scripted"
+    scripted: ScriptedGraspConfig = field(default_factory=ScriptedGraspConfig)
     control_period: float = 0.01  # s (100 Hz, the paper's rate)
-    duration: float = 7.0  # s
+    duration: float = 8.0  # s
     meshcat: bool = False  # keep a live Meshcat server (localhost) during the run
     recording: bool = True  # write recording.html
     output_dir: str = "runs/latest"

@@ -1,5 +1,6 @@
-"""A simple scripted closing motion: open, pinch the object with thumb against index and middle,
-then lift it toward the palm. Privileged: it reads the object's initial pose and size.
+"""The scripted demonstrator: open, pinch the object with the thumb against the fingers, lift it
+into the palm and pull it into a power grasp. Privileged: it reads the object's initial pose,
+size and property labels.
 
 Fingertip targets come from Drake's ``InverseKinematics`` on a kinematics-only copy of the
 hand: the thumb tip on the wrist side of the object, the index and middle tips on the finger
@@ -28,13 +29,90 @@ PALM_PAD_DEPTH = _PALM.origin[0] + _PALM.size[0] / 2  # palm pad surface below t
 
 @dataclass
 class ScriptedGraspConfig:
-    squeeze: float = 0.006  # m, tip sphere inside the object's surface at the pinch
+    """Timing and grip depths. A grip presses each tip sphere ``squeeze`` inside the surface;
+    the labels pick the depth as a person would: light for soft objects, firmer for heavy and
+    slippery ones (which also get the ring finger)."""
+
+    squeeze_hard: float = 0.005  # m
+    squeeze_soft: float = 0.0025  # m
+    squeeze_heavy_extra: float = 0.0015  # m
+    squeeze_slippery_extra: float = 0.001  # m
     approach: float = 0.015  # m, extra opening before the pinch
-    palm_clearance: float = 0.004  # m, object top below the palm surface after the lift
+    palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
+    power_pull: float = -0.003  # m, tips pull the object up onto the palm in the power grasp
+    power_wrap: bool = True  # end with index, middle and ring wrapped alike around the object
+    ring_for_heavy_or_slippery: bool = False  # add the ring finger for heavy or slippery objects
+    thumb_y_offset: float = 0.01  # m, thumb contact beside the fingers' mean
     t_open: float = 0.5  # s, keyframe times
     t_pre: float = 1.5
     t_pinch: float = 3.0
-    t_lift: float = 6.5
+    t_lift: float = 6.0
+    t_power: float = 7.0
+
+
+@dataclass
+class GripPlan:
+    squeeze: float
+    finger_y: Dict[str, float]  # tip frame -> world y offset from the object centre
+    thumb_y: float
+
+
+FINGER_TIPS = {"index": "link_3_tip", "middle": "link_7_tip", "ring": "link_11_tip"}
+THUMB_TIP = "link_15_tip"
+
+
+def grip_plan(spec: ObjectSpec, c: ScriptedGraspConfig) -> GripPlan:
+    """Fingers and squeeze from the property labels (heavy/soft/slippery)."""
+    light, heavy, hard, soft, grippy, slippery = (bool(v) for v in spec.labels)
+    squeeze = (c.squeeze_soft if soft else c.squeeze_hard) + heavy * c.squeeze_heavy_extra \
+        + slippery * c.squeeze_slippery_extra
+    half_length = _footprint_half_lengths(spec)[1]
+    reach = max(0.0, half_length - 0.008)
+    ys = {"index": min(0.025, reach), "middle": -min(0.015, reach)}
+    if (heavy or slippery) and c.ring_for_heavy_or_slippery:
+        ys["ring"] = -min(0.040, reach)
+    thumb = float(np.mean(list(ys.values()))) + c.thumb_y_offset
+    return GripPlan(squeeze, {FINGER_TIPS[f]: y for f, y in ys.items()}, thumb)
+
+
+def _footprint_half_lengths(spec: ObjectSpec) -> Tuple[float, float]:
+    """Half extents (along body x, body y) of the object's cross-section at mid-height."""
+    d = spec.dims
+    if spec.shape == "cylinder":
+        return d[0], d[1] / 2
+    if spec.shape == "box":
+        return d[0] / 2, d[1] / 2
+    if spec.shape == "sphere":
+        return d[0], d[0]
+    return d[0], d[1]
+
+
+def footprint_x_span(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, y: float) -> Tuple[float, float]:
+    """Where the world line {y = y, z = mid-height} enters and leaves the object's cross-section
+    (a rectangle for boxes and cylinders, an ellipse for ellipsoids and spheres), in world x."""
+    a, b = _footprint_half_lengths(spec)
+    c, s = np.cos(yaw), np.sin(yaw)
+    dy = y - p_WO[1]
+    # line: p(t) = (t, dy) relative to the centre, in the object frame: (c t + s dy, -s t + c dy)
+    if spec.shape in ("box", "cylinder"):
+        lo, hi = -np.inf, np.inf
+        for (k, m), half in (((c, s * dy), a), ((-s, c * dy), b)):
+            if abs(k) < 1e-9:
+                if abs(m) > half:
+                    return (p_WO[0], p_WO[0])
+                continue
+            t1, t2 = sorted(((-half - m) / k, (half - m) / k))
+            lo, hi = max(lo, t1), min(hi, t2)
+        return (p_WO[0] + lo, p_WO[0] + hi) if hi > lo else (p_WO[0], p_WO[0])
+    # ellipse: ((c t + s dy)/a)^2 + ((-s t + c dy)/b)^2 = 1
+    A = (c / a) ** 2 + (s / b) ** 2
+    B = 2 * (c * s * dy / a ** 2 - s * c * dy / b ** 2)
+    C = (s * dy / a) ** 2 + (c * dy / b) ** 2 - 1
+    disc = B * B - 4 * A * C
+    if disc <= 0:
+        return (p_WO[0], p_WO[0])
+    r = np.sqrt(disc)
+    return (p_WO[0] + (-B - r) / (2 * A), p_WO[0] + (-B + r) / (2 * A))
 
 
 def open_posture() -> np.ndarray:
@@ -58,16 +136,18 @@ def _kinematic_hand(hand_height: float):
     return plant, model, HandIndexing(plant, model)
 
 
-def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, squeeze: float) -> Dict[str, np.ndarray]:
-    """World positions of the tip sphere centres for a pinch across the object along x."""
-    half = spec.half_width_across_pinch
-    reach = half + TIP_RADIUS - squeeze
-    x, y, z = p_WO
-    return {
-        "link_15_tip": np.array([x - reach, y + 0.015, z]),  # thumb, wrist side
-        "link_3_tip": np.array([x + reach, y + 0.025, z]),  # index, finger side
-        "link_7_tip": np.array([x + reach, y - 0.015, z]),  # middle
-    }
+def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan, squeeze: float,
+                  raise_by: float = 0.0) -> Dict[str, np.ndarray]:
+    """World positions of the tip sphere centres: thumb on the wrist side, fingers on the
+    finger side, at mid-height, each ``squeeze`` inside the surface, raised by ``raise_by``."""
+    z = p_WO[2] + raise_by
+    targets = {}
+    for tip, dy in plan.finger_y.items():
+        y = p_WO[1] + dy
+        targets[tip] = np.array([footprint_x_span(spec, p_WO, yaw, y)[1] + TIP_RADIUS - squeeze, y, z])
+    y = p_WO[1] + plan.thumb_y
+    targets[THUMB_TIP] = np.array([footprint_x_span(spec, p_WO, yaw, y)[0] - TIP_RADIUS + squeeze, y, z])
+    return targets
 
 
 def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.ndarray,
@@ -90,24 +170,36 @@ def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.nda
     return np.clip(solution, indexing.lower, indexing.upper), bool(result.is_success())
 
 
-def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float,
+def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, yaw_deg: float = 0.0,
                        config: ScriptedGraspConfig | None = None) -> Tuple[List[float], List[np.ndarray], bool]:
-    """Keyframe times and joint targets of the closing motion for an object centred at p_WO."""
+    """Keyframe times and joint targets: open, pre-pinch, pinch, lift to the palm, power grasp."""
     c = config or ScriptedGraspConfig()
     plant, _, indexing = _kinematic_hand(hand_height)
+    yaw = np.radians(yaw_deg)
+    plan = grip_plan(spec, c)
     q_open = open_posture()
-    ok = True
-    q_pinch, s1 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, c.squeeze), q_open)
-    q_pre, s2 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, -c.approach), q_pinch)
     palm_z = hand_height - PALM_PAD_DEPTH
     lift = max(0.0, palm_z - c.palm_clearance - spec.half_height - p_WO[2])
-    lifted = np.asarray(p_WO) + np.array([0.0, 0.0, lift])
-    q_lift, s3 = solve_tip_ik(plant, indexing, pinch_targets(spec, lifted, c.squeeze), q_pinch)
-    ok = s1 and s2 and s3
-    for q in (q_pre, q_pinch, q_lift):  # the unused ring finger stays open
-        q[8:12] = q_open[8:12]
-    times = [0.0, c.t_open, c.t_pre, c.t_pinch, c.t_lift]
-    return times, [q_open, q_open, q_pre, q_pinch, q_lift], ok
+    q_pinch, s1 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze), q_open)
+    q_pre, s2 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, -c.approach), q_pinch)
+    q_lift, s3 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze, lift), q_pinch)
+    q_power, s4 = solve_tip_ik(plant, indexing, pinch_targets(
+        spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull), q_lift)
+    used = {int(name.split("_")[1]) // 4 for name in plan.finger_y}
+    for q in (q_pre, q_pinch, q_lift, q_power):  # fingers without a target stay open
+        for f in range(3):
+            if f not in used:
+                q[4 * f: 4 * f + 4] = q_open[4 * f: 4 * f + 4]
+    if c.power_wrap:
+        # Power grasp: index, middle and ring take the middle finger's flexion with no
+        # abduction, so their tips form a line across the hand that squares the object up
+        # against the palm.
+        flex = q_power[5:8].copy()
+        for f in range(3):
+            q_power[4 * f] = 0.0
+            q_power[4 * f + 1: 4 * f + 4] = flex
+    times = [0.0, c.t_open, c.t_pre, c.t_pinch, c.t_lift, c.t_power]
+    return times, [q_open, q_open, q_pre, q_pinch, q_lift, q_power], s1 and s2 and s3 and s4
 
 
 class JointTrajectorySource(LeafSystem):

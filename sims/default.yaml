@@ -11,7 +11,7 @@ station:
 randomization: {enabled: true, position_range: 0.01, cylinder_yaw_range: 10.0, yaw_range: 30.0, seed: 0}
 controller: scripted
 control_period: 0.01
-duration: 7.0
+duration: 8.0
 meshcat: false
 recording: true
 output_dir: runs/latest

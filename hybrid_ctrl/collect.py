@@ -1,0 +1,252 @@
+"""Collect scripted demonstrations into one HDF5 file (format: ``learned_prior.demos``).
+
+For each object and trial slot k = 0..trials-1, attempt a = 0..max_attempts-1 simulates
+pose draw ``k + DRAW_STRIDE * a`` of the scenario's randomisation (seed ``--seed``), so a
+slot's data depends only on (scenario, seed, object, k), never on the number of workers or
+on the order they finish. The first successful attempt is kept (the paper keeps successful
+trials only); ``keep_failed`` keeps the last attempt of a slot that never succeeded, marked
+``success = False`` (for tests and debugging).
+
+**Crash safety.** Workers (spawned processes) only simulate; the parent writes. Each finished
+trial becomes its own single-trial demos file ``<out>.parts/<object>__<kkkk>.h5`` (temp file +
+fsync + os.replace). At the end, and on any exception or Ctrl-C, the parent merges ``<out>``
+and the shards into a temp file and os.replace's it over ``<out>``, then deletes the merged
+shards. A kill at any moment leaves ``<out>`` either absent or the previous complete file,
+and every shard complete; a rerun counts the trials in ``<out>`` and in the shards as done.
+Rewriting ``<out>`` copies stored chunks (no decompression), so the cost is linear.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import multiprocessing
+import signal
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+
+from hybrid_ctrl import __version__
+from learned_prior.demos import (DemoFormatError, Header, Trial, complete_ids, merge_demos, open_demos,
+                                 trial_id, write_demos)
+from plant.config import ConfigError
+
+DRAW_STRIDE = 1000  # pose draw of (slot k, attempt a) = k + DRAW_STRIDE * a
+SUMMARY_ATTRS = ("success", "palm_distance", "orientation_error_deg", "peak_total_normal_force",
+                 "compression_peak_mm", "lift", "wall_time")
+
+
+@dataclass
+class CollectConfig:
+    out: Path
+    objects: str = "train"
+    trials: int = 10
+    workers: int = 1
+    scenario: Optional[str] = None
+    catalog: Optional[str] = None
+    seed: int = 0
+    duration: float = 17.0
+    max_attempts: int = 3
+    keep_failed: bool = False
+    progress: bool = True
+
+
+@dataclass
+class CollectResult:
+    out: Path
+    done_before: List[str] = field(default_factory=list)
+    collected: List[str] = field(default_factory=list)
+    failed: List[str] = field(default_factory=list)  # slots with no successful attempt
+    episodes: int = 0
+
+
+def base_scenario(cfg: CollectConfig):
+    """The scenario every trial starts from (no recording, no Meshcat, the given seed/duration)."""
+    from hybrid_ctrl.scenario import load_scenario, validate
+
+    scenario = load_scenario(cfg.scenario)
+    if cfg.catalog:
+        scenario.station.catalog = str(cfg.catalog)
+    scenario.duration = float(cfg.duration)
+    scenario.recording = False
+    scenario.meshcat = False
+    scenario.randomization.seed = int(cfg.seed)
+    return validate(scenario, str(cfg.scenario or "collect"))
+
+
+def collection_key(scenario) -> str:
+    """Hash of the scenario (object left out) and seed: trials from one key may share a file."""
+    data = asdict(scenario)
+    data["station"]["object"] = None
+    data.pop("output_dir", None)
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def header_for(scenario) -> Header:
+    from plant.skin_layout import load_layout
+
+    layout = load_layout(scenario.station.skin_layout)
+    data = asdict(scenario)
+    data["station"]["object"] = None
+    return Header.from_layout(layout, version=__version__, seed=scenario.randomization.seed,
+                              scenario=json.dumps(data), collection_key=collection_key(scenario),
+                              source="sim")
+
+
+def trial_from_summary(tid: str, summary: dict, attrs: dict) -> Trial:
+    """A demos.Trial from a ``run_episode(..., record=True)`` summary."""
+    tr = summary["trajectory"]
+    T = len(tr["time"])
+    return Trial(tid, np.asarray(tr["time"]) - tr["time"][0], tr["q_measured"], tr["q_commanded"],
+                 np.asarray(tr["tactile"]).reshape(T, -1, 3), np.asarray(summary["labels"], float),
+                 tr["object_pose"], tr["finger_force"], attrs)
+
+
+def run_slot(scenario, obj: str, k: int, max_attempts: int, keep_failed: bool,
+             episode_fn: Optional[Callable] = None) -> dict:
+    """Simulate slot (obj, k) until an attempt succeeds; runs in a worker."""
+    if episode_fn is None:
+        from hybrid_ctrl.episode import run_episode as episode_fn
+    scenario = copy.deepcopy(scenario)
+    scenario.station.object = obj
+    last = None
+    for attempt in range(max_attempts):
+        draw = k + DRAW_STRIDE * attempt
+        summary = episode_fn(scenario, None, trial=draw, record=True)
+        attrs = {key: (np.nan if summary.get(key) is None else summary[key]) for key in SUMMARY_ATTRS}
+        attrs.update(object=obj, label_class=summary["label_class"], trial=k, attempt=attempt, draw=draw,
+                     seed=scenario.randomization.seed, version=__version__, source="sim:" + scenario.controller,
+                     scenario=json.dumps(asdict(scenario)))
+        last = (summary, attrs)
+        if summary["success"]:
+            return {"trial": trial_from_summary(trial_id(obj, k), summary, attrs), "episodes": attempt + 1}
+    trial = trial_from_summary(trial_id(obj, k), *last) if keep_failed else None
+    return {"trial": trial, "episodes": max_attempts, "failed": True}
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the parent, which stops them (and merges what is done)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_job(args) -> tuple:
+    scenario, obj, k = args[:3]
+    return obj, k, run_slot(*args)
+
+
+def _shard_dir(out: Path) -> Path:
+    return out.with_name(out.name + ".parts")
+
+
+def _shard_path(out: Path, tid: str) -> Path:
+    return _shard_dir(out) / (tid.replace("/", "__") + ".h5")
+
+
+def _check_key(path: Path, key: str) -> None:
+    found = open_demos(path).header.attrs.get("collection_key")
+    if found is None:
+        raise ConfigError(str(path), "", "holds no collection key (imported or foreign data); collect into "
+                                         "another --out (files can be merged with learned_prior.demos.merge_demos)")
+    if found != key:
+        raise ConfigError(str(path), "", f"was collected with another scenario or seed (collection key "
+                                         f"{found}, this run {key}); use another --out or the same settings")
+
+
+def _done_ids(out: Path, key: str) -> tuple:
+    """(ids in out, {id: shard path}) of finished trials; stale temp files are removed."""
+    in_out = []
+    for stale in out.parent.glob(f".{out.name}.tmp-*"):  # left by a kill during a merge
+        stale.unlink()
+    if out.is_file():
+        _check_key(out, key)
+        in_out = complete_ids(out)
+    shards = {}
+    parts = _shard_dir(out)
+    if parts.is_dir():
+        for stale in parts.glob(".*.tmp-*"):
+            stale.unlink()
+        for shard in sorted(parts.glob("*.h5")):
+            try:
+                ids = complete_ids(shard)
+            except DemoFormatError as error:  # cannot happen with atomic writes; redo it anyway
+                print(f"warning: ignoring {error}", file=sys.stderr)
+                shard.unlink()
+                continue
+            _check_key(shard, key)
+            shards.update({tid: shard for tid in ids if tid not in in_out})
+    return in_out, shards
+
+
+def finalize(out: Path, header: Header, key: str) -> List[str]:
+    """Merge ``out`` and its shards into ``out`` (atomically); delete merged shards. -> ids."""
+    in_out, shards = _done_ids(out, key)
+    if shards:
+        merge_demos(out, header, ([out] if out.is_file() else []) + sorted(set(shards.values())))
+    elif not out.is_file():
+        write_demos(out, header, [])
+    parts = _shard_dir(out)
+    if parts.is_dir():
+        for shard in parts.glob("*.h5"):
+            shard.unlink()
+        try:
+            parts.rmdir()
+        except OSError:  # something else was put there: leave it
+            pass
+    return sorted(in_out + list(shards))
+
+
+def collect(cfg: CollectConfig, episode_fn: Optional[Callable] = None) -> CollectResult:
+    """Collect the missing trials of ``cfg`` into ``cfg.out``; see the module docstring."""
+    from plant.objects import load_catalog
+
+    if not 1 <= cfg.trials <= DRAW_STRIDE:
+        raise ConfigError("collect", "trials", f"expected 1..{DRAW_STRIDE}, got {cfg.trials}")
+    if cfg.max_attempts < 1 or cfg.workers < 1:
+        raise ConfigError("collect", "max_attempts/workers", "expected at least 1")
+    out = Path(cfg.out)
+    scenario = base_scenario(cfg)
+    objects = load_catalog(scenario.station.catalog or None).names(cfg.objects)
+    key, header = collection_key(scenario), header_for(scenario)
+    in_out, shards = _done_ids(out, key)
+    done = set(in_out) | set(shards)
+    jobs = [(o, k) for o in objects for k in range(cfg.trials) if trial_id(o, k) not in done]
+    result = CollectResult(out, done_before=sorted(done & {trial_id(o, k) for o in objects for k in range(cfg.trials)}))
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(objects) * cfg.trials, initial=len(result.done_before), unit="trial",
+               desc="collect", disable=not cfg.progress, file=sys.stderr)
+
+    def record(obj, k, reply):
+        result.episodes += reply["episodes"]
+        tid = trial_id(obj, k)
+        if reply.get("failed"):
+            result.failed.append(tid)
+        if reply["trial"] is not None:
+            write_demos(_shard_path(out, tid), header, [reply["trial"]])
+            result.collected.append(tid)
+        bar.set_postfix(stored=len(result.collected), failed=len(result.failed), refresh=False)
+        bar.update(1)
+
+    try:
+        if cfg.workers == 1 or len(jobs) <= 1:
+            for obj, k in jobs:
+                record(obj, k, run_slot(scenario, obj, k, cfg.max_attempts, cfg.keep_failed, episode_fn))
+        else:
+            pool = multiprocessing.get_context("spawn").Pool(cfg.workers, initializer=_worker_init)
+            try:
+                args = [(scenario, o, k, cfg.max_attempts, cfg.keep_failed, episode_fn) for o, k in jobs]
+                for obj, k, reply in pool.imap_unordered(_run_job, args):
+                    record(obj, k, reply)
+                pool.close()
+            finally:
+                pool.terminate()  # on Ctrl-C or an error: stop the running episodes now
+                pool.join()
+    finally:
+        bar.close()
+        finalize(out, header, key)
+    return result

@@ -1,0 +1,73 @@
+"""``hybrid-ctrl collect``: scripted demonstrations into one HDF5 file.
+
+    hybrid-ctrl collect [--objects train|untrained|all|a,b] [--trials 10] [--out demos.h5]
+                        [--workers K] [--scenario FILE] [--catalog FILE] [--seed S]
+                        [--duration 17] [--max-attempts-per-trial 3] [--keep-failed]
+                        [--no-progress] [--no-summary]
+
+Records successful trials only, resumes an interrupted run (finished trials are kept) and
+prints the preprocessed split sizes at the end (``learned_prior.preprocess``).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("collect", help="record scripted demonstrations (HDF5)")
+    p.add_argument("--objects", default="train", help="train | untrained | all | comma-separated names")
+    p.add_argument("--trials", type=int, default=10, help="successful trials per object")
+    p.add_argument("--out", default="demos.h5")
+    p.add_argument("--workers", type=int, default=1, help="simulation processes (spawned)")
+    p.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml)")
+    p.add_argument("--catalog", default=None, help="object catalog YAML")
+    p.add_argument("--seed", type=int, default=0, help="seed of the pose randomisation")
+    p.add_argument("--duration", type=float, default=17.0, help="seconds per trial")
+    p.add_argument("--max-attempts-per-trial", dest="max_attempts", type=int, default=3)
+    p.add_argument("--keep-failed", action="store_true",
+                   help="store a slot's last attempt even if it failed (success=False)")
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument("--no-summary", dest="summary", action="store_false",
+                   help="skip printing the preprocessed train/validation sizes")
+    p.set_defaults(func=run)
+
+
+def print_summary(out: Path) -> None:
+    from learned_prior.demos import open_demos
+    from learned_prior.preprocess import build_split, describe_split
+
+    demos = open_demos(out)
+    if len(demos) < 2:
+        return
+    try:
+        describe_split(build_split(demos))
+    except ValueError as error:
+        print(f"warning: no preprocessing summary: {error}", file=sys.stderr)
+
+
+def run(args) -> int:
+    from hybrid_ctrl.collect import CollectConfig, collect
+    from learned_prior.demos import DemoFormatError
+
+    cfg = CollectConfig(out=Path(args.out), objects=args.objects, trials=args.trials, workers=args.workers,
+                        scenario=args.scenario, catalog=args.catalog, seed=args.seed, duration=args.duration,
+                        max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress)
+    try:
+        result = collect(cfg)
+    except DemoFormatError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        from learned_prior.demos import complete_ids
+
+        print(f"\ninterrupted: {cfg.out} holds {len(complete_ids(cfg.out))} finished trial(s); "
+              f"run the same command again to resume", file=sys.stderr)
+        return 130
+    print(f"{cfg.out}: {len(result.collected)} new trial(s) from {result.episodes} episode(s), "
+          f"{len(result.done_before)} already done, {len(result.failed)} slot(s) without success"
+          + (f" ({', '.join(result.failed)})" if result.failed else ""))
+    if args.summary:
+        print_summary(cfg.out)
+    return 1 if result.failed and not cfg.keep_failed else 0

@@ -1,0 +1,29 @@
+"""``hybrid-ctrl plot-demo``: a trial's joint and tactile trajectories as a PNG.
+
+    hybrid-ctrl plot-demo demos.h5 --trial ID_OR_INDEX --out trial.png
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("plot-demo", help="plot one trial of a demos HDF5 file (PNG)")
+    p.add_argument("path", metavar="DEMOS.h5")
+    p.add_argument("--trial", default="0", help="trial id (e.g. sponge/0003) or index (default 0)")
+    p.add_argument("--out", default="trial.png")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from hybrid_ctrl.plot_demo import plot_trial
+    from learned_prior.demos import DemoFormatError
+
+    try:
+        out = plot_trial(args.path, args.trial, args.out)
+    except DemoFormatError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0

@@ -1,0 +1,89 @@
+"""Evaluation: N randomised trials per object, per-object and overall success rates.
+
+Trial k of object o uses the scenario's randomisation with trial index k, so a run is
+reproducible from (scenario, seed). Workers run episodes in separate processes.
+"""
+
+import copy
+import json
+import multiprocessing
+from pathlib import Path
+from typing import Dict, List, Optional
+
+from hybrid_ctrl.scenario import Scenario
+
+TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
+              "peak_total_normal_force", "final_total_normal_force", "compression_peak_mm",
+              "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor")
+
+
+def _run_one(task) -> dict:
+    scenario, trial = task
+    from hybrid_ctrl.episode import run_episode
+
+    summary = run_episode(scenario, trial=trial)
+    return {k: summary[k] for k in TRIAL_KEYS}
+
+
+def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
+             progress: bool = True) -> Dict:
+    """Run ``trials`` episodes per object; returns per-trial results and success rates."""
+    tasks = []
+    for name in objects:
+        s = copy.deepcopy(scenario)
+        s.station.object = name
+        s.recording = False
+        s.meshcat = False
+        s.randomization.seed = seed
+        tasks += [(s, k) for k in range(trials)]
+    results: List[dict] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), desc="evaluate", unit="trial")
+    if workers > 1:
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            for r in pool.imap(_run_one, tasks):
+                results.append(r)
+                bar and bar.update()
+    else:
+        for task in tasks:
+            results.append(_run_one(task))
+            bar and bar.update()
+    bar and bar.close()
+    per_object = {}
+    for name in objects:
+        rows = [r for r in results if r["object"] == name]
+        per_object[name] = {
+            "label_class": rows[0]["label_class"],
+            "trials": len(rows),
+            "successes": sum(r["success"] for r in rows),
+            "success_rate": sum(r["success"] for r in rows) / len(rows),
+            "peak_total_normal_force_mean": sum(r["peak_total_normal_force"] for r in rows) / len(rows),
+            "compression_peak_mm_mean": (sum(r["compression_peak_mm"] for r in rows) / len(rows)
+                                         if rows[0]["compression_peak_mm"] is not None else None),
+        }
+    return {
+        "controller": scenario.controller,
+        "seed": seed,
+        "trials_per_object": trials,
+        "objects": per_object,
+        "success_rate": sum(r["success"] for r in results) / max(1, len(results)),
+        "results": results,
+    }
+
+
+def write_report(report: Dict, path: Optional[Path | str]) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(report, indent=2))
+
+
+def format_table(report: Dict) -> str:
+    lines = [f"{'object':24s} {'class':32s} {'success':>8s} {'peak F (N)':>11s} {'squeeze (mm)':>13s}"]
+    for name, row in report["objects"].items():
+        squeeze = f"{row['compression_peak_mm_mean']:.1f}" if row["compression_peak_mm_mean"] is not None else "-"
+        lines.append(f"{name:24s} {row['label_class']:32s} {row['successes']:>3d}/{row['trials']:<4d} "
+                     f"{row['peak_total_normal_force_mean']:>11.2f} {squeeze:>13s}")
+    lines.append(f"overall success rate: {report['success_rate']:.3f}")
+    return "\n".join(lines)

@@ -1,0 +1,39 @@
+# Contact-force limits per object-property class, read by safety_qp.limits.load_limits.
+#
+# A class key names one of each label pair in the paper's order:
+#   (light | heavy) - (hard | soft) - (non_slippery | slippery)
+# "default" applies when the labels are unknown (all zero, or a pair with neither set); it is the
+# strictest row, with the stiffest contact so the force model predicts the largest force change.
+#
+# Fields (newtons, N/m):
+#   finger_max         most normal force one finger may press with (sum over its taxels)
+#   total_max          most normal force of the whole hand (sum over all taxels, palm included)
+#   min_grip           soft minimum of the total normal force once the object is grasped
+#                      (meaningful for heavy objects, 0 = none): 100 g needs sum(f) >= m g / mu,
+#                      i.e. ~3.3 N at mu = 0.3 (slippery) and ~1.2 N at mu = 0.8, with margin
+#   contact_stiffness  stiffness of the contact (skin in series with the object) along the
+#                      normal, for the force model; the sim's skin is 20000 N/m, soft objects
+#                      300-800 N/m, hard ones 50000 N/m (write plain numbers: YAML reads 1.5e4 as a string)
+# taxel_max: the uSkin manual's absolute limit, never more than 3 N normal on one taxel.
+# objects: per-object overrides of any field, keyed by the object's catalog name; they apply on
+# top of the row that the object's labels select.
+
+taxel_max: 3.0
+
+default:
+  {finger_max: 2.0, total_max: 4.0, min_grip: 0.0, contact_stiffness: 15000}
+
+classes:
+  light-hard-non_slippery:  {finger_max: 5.0, total_max: 10.0, min_grip: 0.0, contact_stiffness: 15000}
+  light-hard-slippery:      {finger_max: 6.0, total_max: 12.0, min_grip: 0.0, contact_stiffness: 15000}
+  light-soft-non_slippery:  {finger_max: 2.0, total_max: 4.0,  min_grip: 0.0, contact_stiffness: 800}
+  light-soft-slippery:      {finger_max: 2.5, total_max: 5.0,  min_grip: 0.0, contact_stiffness: 800}
+  heavy-hard-non_slippery:  {finger_max: 5.0, total_max: 10.0, min_grip: 1.8, contact_stiffness: 15000}
+  heavy-hard-slippery:      {finger_max: 6.0, total_max: 12.0, min_grip: 4.0, contact_stiffness: 15000}
+  heavy-soft-non_slippery:  {finger_max: 2.5, total_max: 5.0,  min_grip: 1.8, contact_stiffness: 800}
+  heavy-soft-slippery:      {finger_max: 3.0, total_max: 6.0,  min_grip: 4.0, contact_stiffness: 800}
+
+objects:
+  sponge:       {total_max: 3.0, finger_max: 1.5, contact_stiffness: 300}
+  sponge_large: {total_max: 3.0, finger_max: 1.5, contact_stiffness: 300}
+  plastic_tube: {total_max: 4.5, contact_stiffness: 600}

@@ -1,0 +1,166 @@
+"""Contact-force limits per object-property label, as data (``safety_qp/data/limits.yaml``).
+
+Labels are the paper's 6-vector ``[light, heavy, hard, soft, non_slippery, slippery]`` with
+0/1 entries; :func:`class_key` maps one to ``"heavy-soft-slippery"`` style keys (one name of each
+pair), or to ``"default"`` when a pair has neither entry set (unknown property, e.g. the all-zero
+vector). Setting both entries of a pair, a value other than 0/1, or a wrong length is an error.
+
+A table holds one :class:`ClassLimits` row per class key (all 8 plus ``default``), the per-taxel
+limit ``taxel_max`` and per-object overrides (``objects: {name: {field: value}}``) applied on top
+of the row that the labels select. Every value is checked on load; an error names the file, the
+key and the value: ``limits.yaml: classes.heavy-soft-slippery.total_max: expected a positive
+number, got -3``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, Mapping, Optional, Sequence
+
+import numpy as np
+
+from plant.config import ConfigError, read_yaml
+
+LIMITS_PATH = Path(__file__).resolve().parent / "data" / "limits.yaml"
+LABEL_NAMES = ("light", "heavy", "hard", "soft", "non_slippery", "slippery")
+LABEL_PAIRS = (("light", "heavy"), ("hard", "soft"), ("non_slippery", "slippery"))
+CLASS_KEYS = tuple(f"{w}-{h}-{s}" for w in LABEL_PAIRS[0] for h in LABEL_PAIRS[1] for s in LABEL_PAIRS[2])
+DEFAULT_KEY = "default"
+ALL_KEYS = CLASS_KEYS + (DEFAULT_KEY,)
+"""Class keys in a fixed order; ``ALL_KEYS.index(key)`` is the class index on the status port."""
+
+
+@dataclass(frozen=True)
+class ClassLimits:
+    """One row of the table (newtons; stiffness in N/m)."""
+
+    finger_max: float  # most normal force one finger presses with (sum of its taxels)
+    total_max: float  # most normal force of the whole hand (all taxels, palm included)
+    min_grip: float = 0.0  # soft minimum total normal force once grasped; 0 = none
+    contact_stiffness: float = 1.5e4  # skin + object, along the normal (force model)
+
+
+@dataclass(frozen=True)
+class LimitsTable:
+    classes: Mapping[str, ClassLimits]  # every key of ALL_KEYS
+    taxel_max: float = 3.0  # N per taxel (uSkin manual)
+    objects: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    source: str = "<limits>"
+
+    def row(self, key: str, object_name: Optional[str] = None) -> ClassLimits:
+        """The row for class ``key`` with ``object_name``'s overrides applied.
+
+        An override may lower ``total_max`` under another class's ``min_grip`` (a light object
+        given heavy labels): the merged row's ``min_grip`` is then capped at ``total_max``.
+        """
+        base = self.classes[key]
+        override = self.objects.get(object_name, {}) if object_name else {}
+        if not override:
+            return base
+        row = dataclasses.replace(base, **override)
+        return dataclasses.replace(row, min_grip=min(row.min_grip, row.total_max))
+
+    def for_labels(self, labels: Sequence[float], object_name: Optional[str] = None) -> ClassLimits:
+        return self.row(class_key(labels), object_name)
+
+
+def class_key(labels: Sequence[float], tolerance: float = 1e-6) -> str:
+    """Class key of a 6-vector of 0/1 labels; ``"default"`` if a pair has neither set.
+
+    Raises ``ValueError`` for a wrong length, a non-finite or non-0/1 value, or both entries of
+    a pair set (e.g. light and heavy).
+    """
+    values = np.asarray(labels, dtype=float).reshape(-1)
+    if values.shape != (6,):
+        raise ValueError(f"labels: expected 6 values {LABEL_NAMES}, got {values.size}: {values.tolist()}")
+    ones = np.abs(values - 1.0) <= tolerance
+    zeros = np.abs(values) <= tolerance
+    if not np.all(ones | zeros):
+        raise ValueError(f"labels: expected 0/1 values in the order {LABEL_NAMES}, got {values.tolist()}")
+    names = []
+    for i, pair in enumerate(LABEL_PAIRS):
+        a, b = ones[2 * i], ones[2 * i + 1]
+        if a and b:
+            raise ValueError(f"labels: both {pair[0]} and {pair[1]} are set in {values.tolist()}")
+        if not (a or b):
+            return DEFAULT_KEY
+        names.append(pair[0] if a else pair[1])
+    return "-".join(names)
+
+
+# ----------------------------------------------------------------------------- loading
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(ClassLimits))
+_REQUIRED = ("finger_max", "total_max")
+
+
+def _number(value, source: str, key: str, positive: bool) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or (value <= 0 if positive else value < 0):
+        kind = "a positive number" if positive else "a non-negative number"
+        raise ConfigError(source, key, f"expected {kind}, got {value!r}")
+    return float(value)
+
+
+def _fields(data, source: str, key: str, partial: bool) -> Dict[str, float]:
+    if not isinstance(data, dict):
+        raise ConfigError(source, key, f"expected a mapping with keys {', '.join(_FIELDS)}, got {data!r}")
+    out = {}
+    for name, value in data.items():
+        if name not in _FIELDS:
+            raise ConfigError(source, f"{key}.{name}", f"unknown key (got {value!r}); known keys: {', '.join(_FIELDS)}")
+        out[name] = _number(value, source, f"{key}.{name}", positive=name != "min_grip")
+    if not partial:
+        for name in _REQUIRED:
+            if name not in out:
+                raise ConfigError(source, f"{key}.{name}", "missing")
+    return out
+
+
+def _check_row(row: ClassLimits, source: str, key: str) -> None:
+    if row.min_grip > row.total_max:
+        raise ConfigError(source, f"{key}.min_grip",
+                          f"expected at most total_max ({row.total_max:g}), got {row.min_grip:g}")
+
+
+def parse_limits(doc, source: str) -> LimitsTable:
+    """Build a :class:`LimitsTable` from a parsed YAML document, validating every entry."""
+    if not isinstance(doc, dict):
+        raise ConfigError(source, "", f"expected a mapping with keys taxel_max, default, classes, objects; got {doc!r}")
+    known = ("taxel_max", "default", "classes", "objects")
+    for key in doc:
+        if key not in known:
+            raise ConfigError(source, str(key), f"unknown key; known keys: {', '.join(known)}")
+    taxel_max = _number(doc.get("taxel_max", 3.0), source, "taxel_max", positive=True)
+    if "default" not in doc:
+        raise ConfigError(source, "default", "missing")
+    classes_doc = doc.get("classes")
+    if not isinstance(classes_doc, dict):
+        raise ConfigError(source, "classes", f"expected a mapping of the 8 class keys, got {classes_doc!r}")
+    rows: Dict[str, ClassLimits] = {}
+    rows[DEFAULT_KEY] = ClassLimits(**_fields(doc["default"], source, "default", partial=False))
+    _check_row(rows[DEFAULT_KEY], source, "default")
+    for key, value in classes_doc.items():
+        if key not in CLASS_KEYS:
+            raise ConfigError(source, f"classes.{key}", f"unknown class; known: {', '.join(CLASS_KEYS)}")
+        rows[key] = ClassLimits(**_fields(value, source, f"classes.{key}", partial=False))
+        _check_row(rows[key], source, f"classes.{key}")
+    for key in CLASS_KEYS:
+        if key not in rows:
+            raise ConfigError(source, f"classes.{key}", "missing (every label combination needs a row)")
+    objects_doc = doc.get("objects") or {}
+    if not isinstance(objects_doc, dict):
+        raise ConfigError(source, "objects", f"expected a mapping of object names, got {objects_doc!r}")
+    objects: Dict[str, Dict[str, float]] = {}
+    for name, value in objects_doc.items():
+        objects[str(name)] = _fields(value, source, f"objects.{name}", partial=True)
+    return LimitsTable(classes=rows, taxel_max=taxel_max, objects=objects, source=source)
+
+
+def load_limits(path: Path | str | None = None) -> LimitsTable:
+    """Load and validate a limits table (the package's ``data/limits.yaml`` by default)."""
+    path = LIMITS_PATH if path is None else path
+    return parse_limits(read_yaml(path), str(path))

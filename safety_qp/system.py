@@ -1,0 +1,102 @@
+"""``SafetyFilter``: the Drake LeafSystem between the policy and the station.
+
+Input ports (vector-valued):
+
+- ``proposal`` (16): joint targets proposed by the policy, joint_0 .. joint_15;
+- ``hand.state`` (32): measured q then v, same joint order (only q is used);
+- ``hand.tactile`` (3 N): taxel k is ``[3k:3k+3]`` = (shear t1, shear t2, normal), newtons;
+- ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``, 0/1.
+
+Output ports (both read the discrete state, so neither depends directly on an input):
+
+- ``position_command`` (16): the safe joint targets, always finite and within the joint limits;
+- ``status`` (7), indices ``STATUS_*`` below:
+  0 ``solver status``: OSQP's ``status_val`` (1 solved, 2 solved inaccurate, 3 primal
+  infeasible, 7 iteration limit, ...), -1 a NaN/inf input (QP not run), -2 OSQP's answer failed
+  the post-check, 0 before the first tick;
+  1 ``fallback``: 1 if this tick held the last command; 2 ``fallbacks``: count so far;
+  3 ``clamped``: 1 if a force limit (finger, taxel, total) or the minimum grip shaped the command;
+  4 ``predicted total``: N, total normal force predicted at the command (NaN where unknown);
+  5 ``limit``: N, the total-force limit of the labels' row;
+  6 ``class``: index of the limits row in ``safety_qp.limits.ALL_KEYS`` (0-7 the label classes,
+  8 ``default``), -1 invalid labels (the default row is used).
+
+A periodic discrete update at ``control_period`` runs one :class:`safety_qp.filter.SafetyCore`
+tick. The last command, the status and the fallback count live in the Context; the persistent
+OSQP problem (and its warm start) and the kinematics context are caches inside the system, so
+one SafetyFilter serves one simulation at a time. At initialisation the command is the
+measured q clipped to the joint limits (``initial_command`` if the state is not finite).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from safety_qp.filter import SafetyCore
+from safety_qp.limits import LimitsTable, load_limits
+from safety_qp.qp import STATUS_NOT_RUN, QpSettings
+
+NJ = 16
+STATUS_SOLVER, STATUS_FALLBACK, STATUS_FALLBACKS, STATUS_CLAMPED = 0, 1, 2, 3
+STATUS_PREDICTED_TOTAL, STATUS_LIMIT, STATUS_CLASS = 4, 5, 6
+STATUS_SIZE = 7
+
+
+class SafetyFilter(LeafSystem):
+    """Projects the policy's proposal onto joint, rate and per-label contact-force limits."""
+
+    def __init__(self, layout, limits: Optional[LimitsTable] = None, object_name: Optional[str] = None,
+                 horizon: int = 1, kp: float = 3.0, control_period: float = 0.01,
+                 max_joint_speed: float = 2.0, qp_settings: Optional[QpSettings] = None,
+                 initial_command: Optional[np.ndarray] = None, kinematics=None):
+        super().__init__()
+        self.core = SafetyCore(layout, limits if limits is not None else load_limits(), object_name,
+                               horizon=horizon, kp=kp, control_period=control_period,
+                               max_joint_speed=max_joint_speed, qp_settings=qp_settings,
+                               kinematics=kinematics)
+        n = self.core.num_taxels
+        self.control_period = float(control_period)
+        init = self.core.clip(np.zeros(NJ) if initial_command is None else initial_command)
+        self._initial = init
+        self._proposal = self.DeclareVectorInputPort("proposal", NJ)
+        self._state = self.DeclareVectorInputPort("hand.state", 2 * NJ)
+        self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * n)
+        self._labels = self.DeclareVectorInputPort("labels", 6)
+        self._command_index = self.DeclareDiscreteState(BasicVector(init))
+        status0 = np.zeros(STATUS_SIZE)
+        status0[STATUS_SOLVER] = STATUS_NOT_RUN
+        status0[STATUS_PREDICTED_TOTAL] = np.nan
+        status0[STATUS_LIMIT] = np.nan
+        status0[STATUS_CLASS] = -1
+        self._status_index = self.DeclareDiscreteState(BasicVector(status0))
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.control_period, 0.0, self._update)
+        self.DeclareStateOutputPort("position_command", self._command_index)
+        self.DeclareStateOutputPort("status", self._status_index)
+
+    def _initialize(self, context, discrete_state):
+        command = self._initial
+        if self._state.HasValue(context):
+            q = self._state.Eval(context)[:NJ]
+            if np.all(np.isfinite(q)):
+                command = self.core.clip(q)
+        discrete_state.get_mutable_vector(self._command_index).SetFromVector(command)
+
+    def _update(self, context, discrete_state):
+        last = context.get_discrete_state(self._command_index).get_value()
+        status = context.get_discrete_state(self._status_index).get_value()
+        tick = self.core.step(self._proposal.Eval(context), self._state.Eval(context),
+                              self._tactile.Eval(context), self._labels.Eval(context), last)
+        out = np.empty(STATUS_SIZE)
+        out[STATUS_SOLVER] = tick.status
+        out[STATUS_FALLBACK] = float(tick.fallback)
+        out[STATUS_FALLBACKS] = status[STATUS_FALLBACKS] + float(tick.fallback)
+        out[STATUS_CLAMPED] = float(tick.clamped)
+        out[STATUS_PREDICTED_TOTAL] = tick.predicted_total
+        out[STATUS_LIMIT] = tick.total_limit
+        out[STATUS_CLASS] = tick.class_index
+        discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(tick.command))
+        discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)

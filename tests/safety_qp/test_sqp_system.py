@@ -1,0 +1,111 @@
+"""The SafetyFilter LeafSystem in a small Drake diagram: ports, joint and rate clamping, force
+clamping against a pressing fingertip, and the fallback on a NaN state."""
+
+import numpy as np
+import pytest
+from conftest import press, taxels_on
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from safety_qp.system import (STATUS_CLAMPED, STATUS_CLASS, STATUS_FALLBACK, STATUS_FALLBACKS, STATUS_LIMIT,
+                              STATUS_PREDICTED_TOTAL, STATUS_SIZE, STATUS_SOLVER, SafetyFilter)
+
+LIGHT_SOFT_SLIPPERY = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])
+Q0 = np.array([0.1, 0.6, 0.6, 0.4] * 3 + [0.9, 0.5, 0.5, 0.5])
+
+
+def build(layout, limits, kinematics, proposal, q, tactile, labels=LIGHT_SOFT_SLIPPERY, **kwargs):
+    builder = DiagramBuilder()
+    safety = builder.AddSystem(SafetyFilter(layout, limits, kinematics=kinematics, **kwargs))
+    sources = {
+        "proposal": proposal,
+        "hand.state": np.concatenate([q, np.zeros(16)]),
+        "hand.tactile": tactile,
+        "labels": labels,
+    }
+    for name, value in sources.items():
+        source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
+        builder.Connect(source.get_output_port(), safety.GetInputPort(name))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    return safety, simulator
+
+
+def outputs(safety, simulator):
+    context = safety.GetMyContextFromRoot(simulator.get_context())
+    return (safety.GetOutputPort("position_command").Eval(context).copy(),
+            safety.GetOutputPort("status").Eval(context).copy())
+
+
+def test_ports(layout, limits, kinematics):
+    safety = SafetyFilter(layout, limits, kinematics=kinematics)
+    sizes = {safety.get_input_port(i).get_name(): safety.get_input_port(i).size()
+             for i in range(safety.num_input_ports())}
+    assert sizes == {"proposal": 16, "hand.state": 32, "hand.tactile": 3 * layout.num_taxels, "labels": 6}
+    out = {safety.get_output_port(i).get_name(): safety.get_output_port(i).size()
+           for i in range(safety.num_output_ports())}
+    assert out == {"position_command": 16, "status": STATUS_SIZE}
+    for i in range(safety.num_output_ports()):  # no direct feedthrough: no algebraic loops
+        assert not any(safety.HasDirectFeedthrough(j, i) for j in range(safety.num_input_ports()))
+
+
+def test_joint_and_rate_limits_clamp_a_huge_proposal(layout, limits, kinematics):
+    safety, simulator = build(layout, limits, kinematics, np.full(16, 1e6), Q0, np.zeros(3 * 384))
+    lower, upper = safety.core.lower, safety.core.upper
+    command, status = outputs(safety, simulator)
+    np.testing.assert_allclose(command, Q0)  # initialised at the measured joint angles
+    simulator.AdvanceTo(0.095)  # ticks at 0, 0.01, ..., 0.09: 10 steps of at most 0.02 rad
+    command, status = outputs(safety, simulator)
+    np.testing.assert_allclose(command, np.minimum(Q0 + 10 * 0.02, upper), atol=1e-9)
+    assert status[STATUS_SOLVER] == 1 and status[STATUS_FALLBACK] == 0 and status[STATUS_FALLBACKS] == 0
+    assert status[STATUS_LIMIT] == limits.row("light-soft-slippery").total_max
+    assert status[STATUS_CLASS] == 3
+    simulator.AdvanceTo(2.0)
+    command, _ = outputs(safety, simulator)
+    np.testing.assert_allclose(command, upper)
+    assert np.all(command >= lower)
+
+
+def test_clamps_the_force_of_a_pressing_fingertip(layout, limits, kinematics):
+    pad = [k for k in taxels_on(layout, "link_3_tip") if layout.normals[k][0] > 0.8][:4]
+    tactile = press(layout, {k: 0.6 for k in pad})  # 2.4 N on the index tip; soft limit 2.5 N
+    closing = Q0.copy()
+    closing[1:4] += 0.5  # flex the index (presses harder) ...
+    closing[5:8] += 0.5  # ... and the middle finger, which touches nothing
+    safety, simulator = build(layout, limits, kinematics, closing, Q0, tactile)
+    simulator.AdvanceTo(0.005)  # one tick, at t = 0
+    command, status = outputs(safety, simulator)
+    row = limits.row("light-soft-slippery")
+    assert status[STATUS_CLAMPED] == 1.0 and status[STATUS_FALLBACK] == 0
+    lin = safety.core.force_model.linearise(Q0, tactile, row.contact_stiffness)
+    predicted = lin.predict(command, Q0)[0]
+    assert row.finger_max - 0.01 < predicted <= row.finger_max  # closes right up to the limit
+    assert status[STATUS_PREDICTED_TOTAL] == pytest.approx(predicted, abs=1e-9)
+    assert np.sum(command[1:4] - Q0[1:4]) < 3 * 0.02 - 0.01  # held back: not all at full rate
+    np.testing.assert_allclose(command[5:8], Q0[5:8] + 0.02, atol=1e-9)  # the free finger: full rate
+    simulator.AdvanceTo(0.5)  # a constant skin: each tick may add what the limit leaves
+    command, status = outputs(safety, simulator)
+    assert np.all(command >= safety.core.lower) and np.all(command <= safety.core.upper)
+
+
+def test_nan_state_falls_back_and_counts(layout, limits, kinematics):
+    q = Q0.copy()
+    q[5] = np.nan
+    safety, simulator = build(layout, limits, kinematics, Q0 + 0.3, q, np.zeros(3 * 384),
+                              initial_command=Q0)
+    simulator.AdvanceTo(0.055)  # 6 ticks
+    command, status = outputs(safety, simulator)
+    np.testing.assert_allclose(command, Q0)  # NaN state at init: initial command, then held
+    assert status[STATUS_SOLVER] == -1 and status[STATUS_FALLBACK] == 1 and status[STATUS_FALLBACKS] == 6
+    assert np.isnan(status[STATUS_PREDICTED_TOTAL])
+
+
+def test_invalid_labels_use_the_default_row(layout, limits, kinematics):
+    safety, simulator = build(layout, limits, kinematics, Q0, Q0, np.zeros(3 * 384),
+                              labels=np.array([1.0, 1.0, 0.0, 1.0, 1.0, 0.0]))
+    simulator.AdvanceTo(0.02)
+    _, status = outputs(safety, simulator)
+    assert status[STATUS_CLASS] == -1 and status[STATUS_FALLBACK] == 0
+    assert status[STATUS_LIMIT] == limits.row("default").total_max
