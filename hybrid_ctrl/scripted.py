@@ -40,11 +40,16 @@ class ScriptedGraspConfig:
     approach: float = 0.015  # m, extra opening before the pinch
     palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
     power_pull: float = -0.003  # m, tips pull the object up onto the palm in the power grasp
-    power_wrap: bool = True  # end with index, middle and ring wrapped alike around the object
+    power_wrap: bool = False  # end with index, middle and ring wrapped alike around the object
     ring_for_heavy_or_slippery: bool = False  # add the ring finger for heavy or slippery objects
     thumb_y_offset: float = 0.01  # m, thumb contact beside the fingers' mean
+    index_y: float = 0.025  # m, index contact beside the object centre (world y)
+    middle_y: float = -0.015  # m
+    hover: float = 0.0  # m, tips this far above the object before they descend beside it
+    thumb_support_deg: float = 0.0  # the thumb moves this far under the object's side to lift
     t_open: float = 0.5  # s, keyframe times
-    t_pre: float = 1.5
+    t_hover: float = 1.2
+    t_pre: float = 1.8
     t_pinch: float = 3.0
     t_lift: float = 6.0
     t_power: float = 7.0
@@ -68,7 +73,7 @@ def grip_plan(spec: ObjectSpec, c: ScriptedGraspConfig) -> GripPlan:
         + slippery * c.squeeze_slippery_extra
     half_length = _footprint_half_lengths(spec)[1]
     reach = max(0.0, half_length - 0.008)
-    ys = {"index": min(0.025, reach), "middle": -min(0.015, reach)}
+    ys = {"index": float(np.clip(c.index_y, -reach, reach)), "middle": float(np.clip(c.middle_y, -reach, reach))}
     if (heavy or slippery) and c.ring_for_heavy_or_slippery:
         ys["ring"] = -min(0.040, reach)
     thumb = float(np.mean(list(ys.values()))) + c.thumb_y_offset
@@ -137,16 +142,33 @@ def _kinematic_hand(hand_height: float):
 
 
 def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan, squeeze: float,
-                  raise_by: float = 0.0) -> Dict[str, np.ndarray]:
+                  raise_by: float = 0.0, thumb_below_deg: float = 0.0, hover: float = 0.0) -> Dict[str, np.ndarray]:
     """World positions of the tip sphere centres: thumb on the wrist side, fingers on the
-    finger side, at mid-height, each ``squeeze`` inside the surface, raised by ``raise_by``."""
+    finger side, at mid-height, each ``squeeze`` inside the surface, raised by ``raise_by``.
+
+    ``thumb_below_deg`` moves the thumb's contact down the object's side by that angle (on
+    round shapes along the surface, on boxes down the flat face), so it pushes up and in;
+    ``hover`` lifts every tip to that height above the object's top (the approach from above).
+    """
     z = p_WO[2] + raise_by
     targets = {}
     for tip, dy in plan.finger_y.items():
         y = p_WO[1] + dy
         targets[tip] = np.array([footprint_x_span(spec, p_WO, yaw, y)[1] + TIP_RADIUS - squeeze, y, z])
     y = p_WO[1] + plan.thumb_y
-    targets[THUMB_TIP] = np.array([footprint_x_span(spec, p_WO, yaw, y)[0] - TIP_RADIUS + squeeze, y, z])
+    x_near = footprint_x_span(spec, p_WO, yaw, y)[0]
+    a = np.radians(thumb_below_deg)
+    if spec.shape == "box":
+        dx, dz = TIP_RADIUS - squeeze, -spec.half_height * np.sin(a)
+        targets[THUMB_TIP] = np.array([x_near - dx, y, z + dz])
+    else:
+        reach = p_WO[0] - x_near + TIP_RADIUS - squeeze  # centre to tip-sphere centre
+        vertical = spec.half_height + TIP_RADIUS - squeeze
+        targets[THUMB_TIP] = np.array([p_WO[0] - reach * np.cos(a), y, z - vertical * np.sin(a)])
+    if hover > 0:
+        top = p_WO[2] + spec.half_height + TIP_RADIUS + hover
+        for p in targets.values():
+            p[2] = top
     return targets
 
 
@@ -182,11 +204,16 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
     lift = max(0.0, palm_z - c.palm_clearance - spec.half_height - p_WO[2])
     q_pinch, s1 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze), q_open)
     q_pre, s2 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, -c.approach), q_pinch)
-    q_lift, s3 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze, lift), q_pinch)
+    q_hover = q_pre.copy()
+    if c.hover > 0:
+        q_hover, _ = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, -c.approach,
+                                                                 hover=c.hover), q_pre, tolerance=0.01)
+    q_lift, s3 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze, lift,
+                                                             c.thumb_support_deg), q_pinch)
     q_power, s4 = solve_tip_ik(plant, indexing, pinch_targets(
-        spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull), q_lift)
+        spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull, c.thumb_support_deg), q_lift)
     used = {int(name.split("_")[1]) // 4 for name in plan.finger_y}
-    for q in (q_pre, q_pinch, q_lift, q_power):  # fingers without a target stay open
+    for q in (q_hover, q_pre, q_pinch, q_lift, q_power):  # fingers without a target stay open
         for f in range(3):
             if f not in used:
                 q[4 * f: 4 * f + 4] = q_open[4 * f: 4 * f + 4]
@@ -198,8 +225,8 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
         for f in range(3):
             q_power[4 * f] = 0.0
             q_power[4 * f + 1: 4 * f + 4] = flex
-    times = [0.0, c.t_open, c.t_pre, c.t_pinch, c.t_lift, c.t_power]
-    return times, [q_open, q_open, q_pre, q_pinch, q_lift, q_power], s1 and s2 and s3 and s4
+    times = [0.0, c.t_open, c.t_hover, c.t_pre, c.t_pinch, c.t_lift, c.t_power]
+    return times, [q_open, q_open, q_hover, q_pre, q_pinch, q_lift, q_power], s1 and s2 and s3 and s4
 
 
 class JointTrajectorySource(LeafSystem):

@@ -49,8 +49,8 @@ class StationConfig:
     skin_layout: str = "paper-384"
     object: str = "potato_chip_cylinder"
     catalog: str = ""  # empty: the built-in catalog
-    contact_model: str = "point"
-    time_step: float = 0.002
+    contact_model: str = "hydroelastic_with_fallback"
+    time_step: float = 0.005
     hand_height: float = 0.13  # m, hand root above the desk top
     object_position: List[float] = field(default_factory=lambda: [0.095, 0.0])  # x, y on the desk
     object_yaw: float = 0.0  # deg

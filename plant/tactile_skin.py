@@ -124,15 +124,17 @@ class TactileSkin(LeafSystem):
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
-            f_A = np.asarray(info.F_Ac_W().translational())
+            body_A = self._body_of_geometry.get(surface.id_M())
+            body_B = self._body_of_geometry.get(surface.id_N())
+            if body_A is None and body_B is None:  # e.g. object on the desk
+                continue
             centroids, weights = _face_centroids_and_weights(surface)
             if weights.sum() <= 0:
                 continue
             share = weights / weights.sum()
-            body_A = self._body_of_geometry.get(surface.id_M())
-            body_B = self._body_of_geometry.get(surface.id_N())
+            f_A = np.asarray(info.F_Ac_W().translational())
             for body, f in ((body_A, f_A), (body_B, -f_A)):
-                if body is not None and body in self._body_taxels:
+                if body is not None:
                     gathered.setdefault(body, []).append((centroids, share[:, None] * f[None, :]))
         return gathered
 

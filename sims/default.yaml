@@ -3,8 +3,8 @@
 station:
   skin_layout: paper-384
   object: potato_chip_cylinder
-  contact_model: point
-  time_step: 0.002
+  contact_model: hydroelastic_with_fallback
+  time_step: 0.005
   hand_height: 0.13
   object_position: [0.095, 0.0]
   skin: {rate: 100.0}
