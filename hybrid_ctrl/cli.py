@@ -81,9 +81,11 @@ def _scenario_from_args(args):
 
 
 def _print_summary(summary: dict, out: Path) -> None:
-    keys = ("object", "label_class", "lift", "peak_total_normal_force", "final_total_normal_force",
-            "compression_peak_mm", "real_time_factor")
-    print(json.dumps({k: summary[k] for k in keys}, indent=2))
+    keys = ("object", "label_class", "station_type", "lift", "peak_total_normal_force",
+            "final_total_normal_force", "compression_peak_mm", "real_time_factor", "loop_jitter",
+            "fault_fraction", "safety_enabled", "safety_fallbacks", "safety_clamped_fraction",
+            "safety_max_force_ratio")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=2))
     print(f"wrote {out / 'summary.json'}" + (f" and {summary['recording']}" if "recording" in summary else ""))
 
 

@@ -15,11 +15,10 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import VectorLogSink
 
 from hybrid_ctrl import __version__
 from hybrid_ctrl.scenario import Scenario
-from hybrid_ctrl.scripted import JointTrajectorySource, scripted_keyframes
+from hybrid_ctrl.diagram import add_controller, add_logs, safety_summary
 from hybrid_ctrl.success import evaluate_grasp
 from plant.station import build_sim_station
 
@@ -43,6 +42,9 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     period (``time`` (T,), ``q_measured`` and ``q_commanded`` (T,16), ``tactile`` (T,3N),
     ``object_pose`` (T,7) as [qw qx qy qz x y z], ``finger_force`` (T,5) total normal force on
     index, middle, ring, thumb, palm) — not written to summary.json."""
+    if scenario.station_type == "hardware":
+        from hybrid_ctrl.hardware_run import run_hardware_episode
+        return run_hardware_episode(scenario, out_dir, meshcat=meshcat)
     st = scenario.station
     if meshcat is None and (scenario.meshcat or (out_dir is not None and scenario.recording)):
         from plant.meshcat_skin import start_meshcat
@@ -54,16 +56,13 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
 
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)
-    times, knots, ik_ok = scripted_keyframes(spec, p_WO, st.hand_height, yaw, scenario.scripted)
-    controller = builder.AddNamedSystem("controller",
-                                        JointTrajectorySource(times, knots, scenario.control_period))
-    builder.Connect(controller.get_output_port(), station.diagram.GetInputPort("hand.position_command"))
-    logs = {}
-    for port in ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded"):
-        sink = builder.AddNamedSystem(f"log:{port}", VectorLogSink(
-            station.diagram.GetOutputPort(port).size(), scenario.control_period))
-        builder.Connect(station.diagram.GetOutputPort(port), sink.get_input_port())
-        logs[port] = sink
+    handles = add_controller(builder, station.diagram, scenario, spec, (x, y, yaw), station.layout, meshcat)
+    knots, ik_ok = [handles.initial_positions], handles.ik_converged
+    ports = {p: station.diagram.GetOutputPort(p) for p in
+             ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded")}
+    if handles.safety is not None:
+        ports["safety.status"] = handles.safety.GetOutputPort("status")
+    logs = add_logs(builder, ports, scenario.control_period)
     diagram = builder.Build()
 
     simulator = Simulator(diagram)
@@ -110,6 +109,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         "soft": spec.soft,
         "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,
         "compression_final_mm": float(penetration[-1] * 1e3) if spec.soft else None,
+        **safety_summary(scenario, spec, handles, normal_total,
+                         log("safety.status") if handles.safety is not None else None),
         "scenario": asdict(scenario),
     }
     if out_dir is not None:

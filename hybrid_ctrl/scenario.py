@@ -9,22 +9,47 @@ A scenario file names only what differs from the defaults, for example::
     duration: 6.0
 
 Unknown keys, wrong types and unknown names are errors naming the file, key and value.
+
+``safety`` (:class:`SafetyConfig`) puts the OSQP filter between the controller and the station;
+``station_type: hardware`` drives the hand over LCM (``hardware``: channels, rates, watchdog,
+see :class:`plant.hardware_station.HardwareConfig`) instead of the sim station; ``emulator``
+is read by ``hybrid-ctrl emulate-hardware`` only. Paths (``safety.limits``, like
+``station.catalog``) are relative to the working directory.
 """
 
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import numpy as np
 
 from plant.config import ConfigError, load_typed
-from plant.objects import ObjectSpec, load_catalog
+from plant.hardware_emulator import EmulatorConfig
+from plant.hardware_station import HardwareConfig
+from plant.objects import ObjectSpec, labels_from_names, load_catalog
 from plant.skin_layout import available_layouts
 from plant.station import CONTACT_MODELS, StationConfig
 from hybrid_ctrl.scripted import ScriptedGraspConfig
 
 CONTROLLERS = ("scripted",)
+STATION_TYPES = ("sim", "hardware")
+
+
+@dataclass
+class SafetyConfig:
+    """The OSQP safety filter between the controller and the station (``safety_qp``).
+
+    ``limits``: a limits YAML (empty: the shipped ``safety_qp/data/limits.yaml``).
+    ``labels_override``: label names the filter is told instead of the object's, one of each
+    pair (e.g. ``[heavy, hard, slippery]``: the wrong-label test); the filter then uses that
+    label row alone, without the object's per-name overrides. Empty: the object's labels."""
+
+    enabled: bool = False
+    horizon: int = 1
+    limits: str = ""
+    labels_override: List[str] = field(default_factory=list)
 
 
 @dataclass
@@ -65,6 +90,10 @@ class Scenario:
     meshcat: bool = False  # keep a live Meshcat server (localhost) during the run
     recording: bool = True  # write recording.html
     output_dir: str = "runs/latest"
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    station_type: str = "sim"  # "sim": physics; "hardware": LCM ports of the real hand (or the emulator)
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)  # read by `hybrid-ctrl emulate-hardware`
 
 
 def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
@@ -93,7 +122,48 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
                           f"must be a multiple of station.time_step ({st.time_step}), got {scenario.control_period}")
     if len(st.object_position) != 2:
         raise ConfigError(source, "station.object_position", f"expected [x, y], got {st.object_position!r}")
+    _validate_safety(scenario.safety, source)
+    _validate_hardware(scenario, source)
     return scenario
+
+
+def _validate_safety(safety: SafetyConfig, source: str) -> None:
+    if safety.horizon < 1:
+        raise ConfigError(source, "safety.horizon", f"expected an integer >= 1, got {safety.horizon!r}")
+    if safety.labels_override:
+        labels_from_names(safety.labels_override, source, "safety.labels_override")
+    if safety.limits:
+        if not Path(safety.limits).is_file():
+            raise ConfigError(source, "safety.limits", f"no such limits file {safety.limits!r}")
+        from safety_qp.limits import load_limits
+
+        load_limits(safety.limits)  # its own errors name the limits file, key and value
+
+
+def _validate_hardware(scenario: Scenario, source: str) -> None:
+    if scenario.station_type not in STATION_TYPES:
+        raise ConfigError(source, "station_type",
+                          f"unknown station type {scenario.station_type!r}; known: {', '.join(STATION_TYPES)}")
+    for key, config in (("hardware", scenario.hardware), ("emulator", scenario.emulator)):
+        try:
+            config.validate()
+        except KeyError as error:  # the joint order's lookup: "unknown driver joint order ..."
+            raise ConfigError(source, f"{key}.driver_joint_order", str(error.args[0])) from error
+        except ValueError as error:  # "hardware.publish_offset must be ...": split off the key
+            match = re.match(rf"({key}\.[\w.\[\]]+?):?\s+(.*)$", str(error), re.S)
+            sub, message = match.groups() if match else (key, str(error))
+            raise ConfigError(source, sub, message) from error
+    hw = scenario.hardware
+    if scenario.station_type != "hardware":
+        return
+    if abs(hw.control_period - scenario.control_period) > 1e-9:
+        raise ConfigError(source, "hardware.control_period",
+                          f"must equal control_period ({scenario.control_period}) in hardware mode, "
+                          f"got {hw.control_period}")
+    if abs(hw.hand_height - scenario.station.hand_height) > 1e-9:
+        raise ConfigError(source, "hardware.hand_height",
+                          f"must equal station.hand_height ({scenario.station.hand_height}) in hardware "
+                          f"mode (the demonstrator plans with the station's), got {hw.hand_height}")
 
 
 def load_scenario(path: Optional[Path | str] = None) -> Scenario:

@@ -42,7 +42,7 @@ class ScriptedGraspConfig:
     power_pull: float = -0.003  # m, tips pull the object up onto the palm in the power grasp
     power_wrap: bool = False  # end with index, middle and ring wrapped alike around the object
     ring_for_heavy_or_slippery: bool = False  # add the ring finger for heavy or slippery objects
-    thumb_y_offset: float = 0.01  # m, thumb contact beside the fingers' mean
+    thumb_y_offset: float = 0.0  # m, thumb contact beside the fingers' mean
     index_y: float = 0.025  # m, index contact beside the object centre (world y)
     middle_y: float = -0.015  # m
     hover: float = 0.0  # m, tips this far above the object before they descend beside it

@@ -1,0 +1,244 @@
+"""The controller half of the diagram, built by one function for either station.
+
+::
+
+    labels (constant) ----------------------------+
+    controller (scripted; later the policy) --> SafetyFilter --> station "hand.position_command"
+                 station "hand.state", "hand.tactile" --^   (only when scenario.safety.enabled)
+
+:func:`add_controller` connects only to the station's exported ports ``hand.state``,
+``hand.tactile`` and ``hand.position_command``, which the sim station
+(:func:`plant.station.build_sim_station`) and the hardware station
+(:func:`plant.hardware_station.build_hardware_station`) both export with the same sizes: it
+never knows which one it drives. :func:`build_hardware_loopback` is the hardware path in one
+process (controller + hardware station <-> LCM <-> emulator), with the same controller half.
+
+The labels the filter gets: the object's (from the catalog), or
+``scenario.safety.labels_override`` (the wrong-label test); with an override the filter uses
+that label row of the limits table alone, without the object's per-name overrides (it is told
+about a different object).
+"""
+
+from dataclasses import dataclass, field
+from typing import Dict, Optional, Sequence, Tuple
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
+
+from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.scripted import JointTrajectorySource, scripted_keyframes
+from plant.objects import LABEL_NAMES, ObjectSpec, labels_from_names
+
+STATION_PORTS = ("hand.state", "hand.tactile", "hand.position_command")
+
+
+@dataclass
+class ControllerHandles:
+    """What :func:`add_controller` added to the builder."""
+
+    controller: object  # the proposal source (JointTrajectorySource; later the learned policy)
+    labels: object  # ConstantVectorSource of the 6 labels
+    safety: Optional[object]  # safety_qp.system.SafetyFilter, or None (safety disabled)
+    visualizer: Optional[object]  # safety_qp.meshcat_safety.SafetyVisualizer, or None
+    proposal: object  # output port: the proposed joint targets
+    command: object  # output port connected to the station's hand.position_command
+    label_values: np.ndarray  # (6,) what the labels source gives
+    limits_object: Optional[str]  # the object name the filter's per-object overrides use
+    initial_positions: np.ndarray  # (16,) the trajectory's first knot (the hand's start in sim)
+    ik_converged: bool
+    keyframes: Tuple[list, list] = field(default_factory=lambda: ([], []))  # (times, knots)
+
+
+def controller_labels(scenario: Scenario, spec: ObjectSpec, source: str = "<scenario>"
+                      ) -> Tuple[np.ndarray, Optional[str]]:
+    """(labels the controller and filter are told, object name for the per-object limits)."""
+    override = scenario.safety.labels_override
+    if override:
+        return np.array(labels_from_names(override, source, "safety.labels_override")), None
+    return np.asarray(spec.labels, dtype=float), spec.name
+
+
+def load_safety_limits(scenario: Scenario):
+    from safety_qp.limits import load_limits
+
+    return load_limits(scenario.safety.limits or None)
+
+
+def _check_station(station_diagram, layout) -> None:
+    sizes = {"hand.state": 32, "hand.tactile": 3 * layout.num_taxels, "hand.position_command": 16}
+    for name, size in sizes.items():
+        has = station_diagram.HasInputPort(name) if name == "hand.position_command" \
+            else station_diagram.HasOutputPort(name)
+        if not has:
+            raise ValueError(f"station {station_diagram.get_name()!r} exports no port {name!r}")
+        port = station_diagram.GetInputPort(name) if name == "hand.position_command" \
+            else station_diagram.GetOutputPort(name)
+        if port.size() != size:
+            raise ValueError(f"station port {name!r} has size {port.size()}, expected {size} "
+                             f"(layout {layout.name}: {layout.num_taxels} taxels)")
+
+
+def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec,
+                   object_pose_xy_yaw: Sequence[float], layout, meshcat=None) -> ControllerHandles:
+    """Add the controller half for ``scenario`` to ``builder`` and drive ``station_diagram``.
+
+    ``station_diagram``: the station as a system already in ``builder`` (sim or hardware);
+    ``spec``: the object; ``object_pose_xy_yaw``: (x, y, yaw deg) the scripted demonstrator
+    plans for; ``layout``: the station's skin layout. Systems added (by name): ``controller``,
+    ``labels``, and with ``scenario.safety.enabled`` ``safety_filter`` (plus
+    ``safety_visualizer`` when ``meshcat`` is given)."""
+    _check_station(station_diagram, layout)
+    x, y, yaw = (float(v) for v in object_pose_xy_yaw)
+    p_WO = np.array([x, y, spec.half_height])
+    times, knots, ik_ok = scripted_keyframes(spec, p_WO, scenario.station.hand_height, yaw, scenario.scripted)
+    controller = builder.AddNamedSystem("controller", JointTrajectorySource(times, knots, scenario.control_period))
+    label_values, limits_object = controller_labels(scenario, spec)
+    labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
+    proposal = controller.get_output_port()
+    command, safety, visualizer = proposal, None, None
+    if scenario.safety.enabled:
+        from safety_qp.system import SafetyFilter
+
+        safety = builder.AddNamedSystem("safety_filter", SafetyFilter(
+            layout, load_safety_limits(scenario), limits_object, horizon=scenario.safety.horizon,
+            kp=scenario.station.gains.kp, control_period=scenario.control_period,
+            initial_command=np.asarray(knots[0])))
+        builder.Connect(proposal, safety.GetInputPort("proposal"))
+        builder.Connect(station_diagram.GetOutputPort("hand.state"), safety.GetInputPort("hand.state"))
+        builder.Connect(station_diagram.GetOutputPort("hand.tactile"), safety.GetInputPort("hand.tactile"))
+        builder.Connect(labels.get_output_port(), safety.GetInputPort("labels"))
+        command = safety.GetOutputPort("position_command")
+        if meshcat is not None:
+            from plant.station import hand_root_pose
+            from safety_qp.meshcat_safety import SafetyVisualizer
+
+            visualizer = builder.AddNamedSystem("safety_visualizer", SafetyVisualizer(
+                meshcat, scenario.control_period, hand_root_pose(scenario.station.hand_height),
+                kinematics=safety.core.force_model.kinematics))
+            builder.Connect(safety.GetOutputPort("status"), visualizer.GetInputPort("status"))
+            builder.Connect(proposal, visualizer.GetInputPort("proposal"))
+            builder.Connect(command, visualizer.GetInputPort("position_command"))
+            builder.Connect(station_diagram.GetOutputPort("hand.state"), visualizer.GetInputPort("hand.state"))
+    builder.Connect(command, station_diagram.GetInputPort("hand.position_command"))
+    return ControllerHandles(controller, labels, safety, visualizer, proposal, command, label_values,
+                             limits_object, np.asarray(knots[0], float), bool(ik_ok), (times, knots))
+
+
+# ----------------------------------------------------------------------------- logs, summary
+
+def add_logs(builder: DiagramBuilder, sources: Dict[str, object], period: float) -> Dict[str, VectorLogSink]:
+    """A VectorLogSink at ``period`` on each output port of ``sources`` ({name: port})."""
+    logs = {}
+    for name, port in sources.items():
+        sink = builder.AddNamedSystem(f"log:{name}", VectorLogSink(port.size(), period))
+        builder.Connect(port, sink.get_input_port())
+        logs[name] = sink
+    return logs
+
+
+def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHandles,
+                   normal_total: np.ndarray, status: Optional[np.ndarray]) -> dict:
+    """The summary's safety fields.
+
+    ``normal_total``: (T,) measured total normal force (sum of the taxel normals) at the control
+    steps; ``status``: (7, T) the filter's status at the same steps (None: safety disabled).
+    ``safety_max_force_ratio`` is max over the steps of measured total / the total limit of the
+    labels' row (the row the filter uses; with safety disabled, the row it would use), so runs
+    with and without the filter compare."""
+    from safety_qp.limits import ALL_KEYS, class_key
+    from safety_qp.system import STATUS_CLAMPED, STATUS_FALLBACKS, STATUS_SOLVER
+
+    key = class_key(handles.label_values)
+    row = load_safety_limits(scenario).row(key, handles.limits_object)
+    normal_total = np.asarray(normal_total, float)
+    ratio = float(np.max(normal_total) / row.total_max) if normal_total.size else float("nan")
+    out = {
+        "safety_enabled": bool(scenario.safety.enabled),
+        "safety_labels": [n for n, v in zip(LABEL_NAMES, handles.label_values) if v],
+        "safety_limits_row": key,
+        "safety_limits_class_index": ALL_KEYS.index(key),
+        "safety_total_limit": float(row.total_max),
+        "safety_max_force_ratio": ratio,
+        "safety_fallbacks": None,
+        "safety_clamped_fraction": None,
+        "safety_ticks": 0,
+    }
+    if status is not None and status.size:
+        ran = status[STATUS_SOLVER] != 0
+        out["safety_ticks"] = int(ran.sum())
+        out["safety_fallbacks"] = int(status[STATUS_FALLBACKS, -1])
+        out["safety_clamped_fraction"] = float(status[STATUS_CLAMPED, ran].mean()) if ran.any() else 0.0
+    return out
+
+
+# ----------------------------------------------------------------------------- hardware path
+
+def nominal_object_pose(scenario: Scenario) -> Tuple[float, float, float]:
+    """(x, y, yaw deg) of the object as configured (hardware mode: no randomisation; the
+    emulator places its object there too)."""
+    st = scenario.station
+    return float(st.object_position[0]), float(st.object_position[1]), float(st.object_yaw)
+
+
+def hardware_layout(scenario: Scenario):
+    from plant.skin_layout import load_layout
+
+    return load_layout(scenario.hardware.skin_layout or scenario.station.skin_layout)
+
+
+def scenario_object(scenario: Scenario) -> ObjectSpec:
+    from plant.objects import load_catalog
+
+    return load_catalog(scenario.station.catalog or None).get(scenario.station.object)
+
+
+@dataclass
+class HardwareLoopback:
+    """Controller half + hardware station and the emulator in one Diagram over one LCM."""
+
+    diagram: object
+    hardware: object  # plant.hardware_station.HardwareStation
+    emulator: object  # plant.hardware_emulator.HardwareEmulator
+    hardware_system: object
+    emulator_system: object
+    controller: ControllerHandles
+    object_pose: Tuple[float, float, float]
+
+    def setup_context(self, root_context) -> None:
+        from plant.hardware_emulator import emulator_context_setup
+
+        x, y, yaw = self.object_pose
+        emulator_context_setup(self.emulator, root_context, (x, y), yaw)
+        self.emulator.station.set_hand_positions(root_context, self.controller.initial_positions)
+
+
+def build_hardware_loopback(scenario: Scenario, lcm=None, extra=None) -> HardwareLoopback:
+    """The scenario's controller half on the hardware station, talking over LCM
+    (``scenario.hardware.lcm_url``, normally ``memq://``) to the emulator running the sim
+    station, all in one Diagram. ``extra(builder, hardware_system, emulator_system)`` may add
+    logs before the build."""
+    from pydrake.lcm import DrakeLcm
+
+    from plant.hardware_emulator import build_hardware_emulator
+    from plant.hardware_station import build_hardware_station
+
+    hw_config = scenario.hardware
+    lcm = lcm if lcm is not None else DrakeLcm(hw_config.lcm_url)
+    emu = build_hardware_emulator(None, hw_config, lcm, scenario.emulator, scenario.station)
+    layout = hardware_layout(scenario)
+    hardware = build_hardware_station(hw_config, layout, lcm)
+    builder = DiagramBuilder()
+    emu_sys = builder.AddNamedSystem("emulator", emu.diagram)
+    hw_sys = builder.AddNamedSystem("station", hardware.diagram)
+    pose = nominal_object_pose(scenario)
+    handles = add_controller(builder, hw_sys, scenario, emu.station.object_spec, pose, layout)
+    if extra is not None:
+        extra(builder, hw_sys, emu_sys)
+    diagram = builder.Build()
+    diagram.set_name("hardware_loopback")
+    return HardwareLoopback(diagram, hardware, emu, hw_sys, emu_sys, handles, pose)
+
+
+__all__ = ["ControllerHandles", "add_controller", "controller_labels", "add_logs", "safety_summary",
+           "build_hardware_loopback", "HardwareLoopback", "nominal_object_pose", "STATION_PORTS"]

@@ -1,0 +1,81 @@
+"""The scenario's safety, station_type, hardware and emulator fields: loading and errors that
+name the file, key and value."""
+import pytest
+
+from hybrid_ctrl.scenario import load_scenario
+from plant.config import ConfigError
+from sims import scenario_path
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_defaults_keep_the_sim_without_the_filter():
+    scenario = load_scenario()
+    assert scenario.station_type == "sim" and scenario.safety.enabled is False
+    assert scenario.safety.horizon == 1 and scenario.safety.limits == "" and scenario.safety.labels_override == []
+    assert scenario.hardware.lcm_url == "memq://" and scenario.emulator.faults == []
+
+
+def test_new_sections_load(tmp_path):
+    path = _write(tmp_path, """
+station_type: hardware
+safety: {enabled: true, horizon: 3, labels_override: [heavy, hard, slippery]}
+hardware: {lcm_url: "udpm://239.255.76.67:7667?ttl=0", driver_joint_order: ros1}
+emulator:
+  tactile_latency: 0.002
+  faults: [{kind: drop_status, start: 1.0, stop: 1.5}]
+""")
+    s = load_scenario(path)
+    assert s.station_type == "hardware" and s.safety.horizon == 3
+    assert s.safety.labels_override == ["heavy", "hard", "slippery"]
+    assert s.hardware.driver_joint_order == "ros1" and s.hardware.lcm_url.startswith("udpm://")
+    assert s.emulator.faults[0].kind == "drop_status" and s.emulator.faults[0].stop == 1.5
+
+
+def test_shipped_hardware_scenario():
+    s = load_scenario(scenario_path("hardware"))
+    assert s.station_type == "hardware" and s.safety.enabled
+    assert s.hardware.lcm_url.startswith("udpm://")  # memq:// cannot reach another process
+    from hybrid_ctrl.commands.emulate_hardware import load_setup
+
+    station, hardware, emulator = load_setup(scenario_path("hardware"))  # the emulator's view
+    assert station.object == s.station.object and hardware == s.hardware and emulator == s.emulator
+
+
+@pytest.mark.parametrize("text, key, message", [
+    ("station_type: robot\n", "station_type", "unknown station type 'robot'; known: sim, hardware"),
+    ("safety: {labels_override: [heavy, slimy, soft]}\n", "safety.labels_override", "unknown label 'slimy'"),
+    ("safety: {labels_override: [heavy, light, soft, slippery]}\n", "safety.labels_override", "exactly one of each pair"),
+    ("safety: {horizon: 0}\n", "safety.horizon", "expected an integer >= 1, got 0"),
+    ("safety: {horizon: 1.5}\n", "safety.horizon", "expected an integer, got 1.5"),
+    ("safety: {enabled: maybe}\n", "safety.enabled", "expected true or false, got 'maybe'"),
+    ("safety: {limits: no_such_limits.yaml}\n", "safety.limits", "no such limits file 'no_such_limits.yaml'"),
+    ("safety: {labels: [heavy]}\n", "safety.labels", "unknown key"),
+    ("hardware: {publish_offset: 0.02}\n", "hardware.publish_offset", "must be in [0, publish_period), got 0.02"),
+    ("hardware: {status_period: 0}\n", "hardware.status_period", "expected a positive number, got 0"),
+    ("hardware: {driver_joint_order: mine}\n", "hardware.driver_joint_order", "unknown driver joint order 'mine'"),
+    ("hardware: {lcm_uri: x}\n", "hardware.lcm_uri", "unknown key"),
+    ("emulator: {faults: [{kind: boom}]}\n", "emulator.faults[0].kind", "unknown 'boom'"),
+    ("station_type: hardware\nhardware: {control_period: 0.02}\n", "hardware.control_period",
+     "must equal control_period (0.01)"),
+    ("station_type: hardware\nhardware: {hand_height: 0.2}\n", "hardware.hand_height",
+     "must equal station.hand_height (0.13)"),
+])
+def test_errors_name_file_key_and_value(tmp_path, text, key, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as error:
+        load_scenario(path)
+    text = str(error.value)
+    assert text.startswith(f"{path}: {key}: "), text
+    assert message in text, text
+
+
+def test_a_bad_limits_file_names_that_file(tmp_path):
+    limits = tmp_path / "limits.yaml"
+    limits.write_text("taxel_max: -1\ndefault: {finger_max: 1, total_max: 2}\nclasses: {}\n")
+    with pytest.raises(ConfigError, match=r"limits.yaml: taxel_max: expected a positive number, got -1"):
+        load_scenario(_write(tmp_path, f"safety: {{enabled: true, limits: {limits}}}\n"))
