@@ -39,3 +39,16 @@ def test_bad_object_name_is_a_clear_error(capsys):
     assert main(["simulate", "--object", "teapot", "--duration", "0.1", "--out", "/tmp/unused"]) == 2
     err = capsys.readouterr().err
     assert "unknown object 'teapot'" in err and "plastic_tube" in err
+
+
+def test_evaluate_writes_per_trial_results_and_rates(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", "--controller", "scripted", "--objects", "potato_chip_cylinder", "--trials", "2",
+                 "--seed", "4", "--duration", "1.0", "--json", str(out), "--no-progress"]) == 0
+    report = json.loads(out.read_text())
+    assert report["trials_per_object"] == 2 and len(report["results"]) == 2
+    assert [r["trial"] for r in report["results"]] == [0, 1]
+    assert report["results"][0]["initial_pose"] != report["results"][1]["initial_pose"]
+    row = report["objects"]["potato_chip_cylinder"]
+    assert row["success_rate"] == report["success_rate"] == 0.0  # 1 s is too short to lift
+    assert {"palm_distance", "orientation_error_deg", "success"} <= set(report["results"][0])

@@ -1,0 +1,60 @@
+"""``hybrid-ctrl train``: train a learned-prior model on demonstrations.
+
+    hybrid-ctrl train --model NAME --data demos.h5 --epochs N --out DIR [--lr 1e-5]
+                      [--batch 100] [--no-labels] [--seed S] [--resume]
+                      [--device auto|cpu|cuda] [--threads K] [--no-progress]
+
+Models: model-i, model-ii, model-iii, model-iv (the paper's Table I) and gcn-compact.
+Defaults are the paper's (Adam lr 1e-5, betas 0.9/0.999, eps 1e-8, batch 100); ``--epochs``
+is the total (``--resume`` continues ``DIR/last.pt`` up to it). Writes DIR/metrics.csv,
+DIR/best.pt (lowest validation loss) and DIR/last.pt. At lr 1e-5 a few CPU epochs will not
+converge (the paper ran 5,000 on a GPU): on a CPU try ``--model gcn-compact --lr 1e-3``.
+See ``learned_prior.train``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train a learned-prior model (GCN/MLP) on demonstrations")
+    p.add_argument("--model", default="gcn-compact",
+                   help="model-i | model-ii | model-iii | model-iv | gcn-compact (default)")
+    p.add_argument("--data", required=True, help="demonstrations (HDF5, from hybrid-ctrl collect)")
+    p.add_argument("--epochs", type=int, default=10, help="total epochs (a resumed run stops there too)")
+    p.add_argument("--out", default="runs/train", help="output folder: metrics.csv, best.pt, last.pt")
+    p.add_argument("--lr", type=float, default=1e-5, help="Adam learning rate (paper: 1e-5)")
+    p.add_argument("--batch", type=int, default=100, help="batch size, training and validation (paper: 100)")
+    p.add_argument("--no-labels", dest="use_labels", action="store_false",
+                   help="the no-label ablation: drop the 6 property labels from the inputs")
+    p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and the train/validation split")
+    p.add_argument("--resume", action="store_true", help="continue DIR/last.pt")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from learned_prior.checkpoint import CheckpointError
+    from learned_prior.demos import DemoFormatError
+    from learned_prior.preprocess import PreprocessConfig
+    from learned_prior.train import TrainConfig, train
+
+    cfg = TrainConfig(model=args.model, data=args.data, out=args.out, epochs=args.epochs, lr=args.lr,
+                      batch=args.batch, use_labels=args.use_labels, seed=args.seed, resume=args.resume,
+                      device=args.device, progress=args.progress, threads=args.threads,
+                      preprocess=PreprocessConfig(seed=args.seed))
+    try:
+        summary = train(cfg)
+    except (DemoFormatError, CheckpointError, ValueError, KeyError) as error:
+        print(f"error: {error.args[0] if isinstance(error, KeyError) else error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {args.out}/last.pt holds the last finished epoch; add --resume to continue",
+              file=sys.stderr)
+        return 130
+    print(json.dumps(summary, indent=2))
+    return 0

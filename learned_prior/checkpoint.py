@@ -1,0 +1,189 @@
+"""Checkpoints that carry their config, readable with ``torch.load(..., weights_only=True)``.
+
+A checkpoint is one ``torch.save``'d dict of plain values and tensors only (no pickled
+classes), so it loads with ``weights_only=True``::
+
+    format            "hybrid-ctrl-checkpoint"     format_version   1
+    model             ModelConfig as a dict: name, gcn, fc, node_reduction, use_labels,
+                      num_taxels, in_channels, num_joints, num_labels, horizon, description
+    layout            {name, fingerprint, num_taxels} of the skin layout it was trained on
+    joint_names       the 16 input/output joints, in order (joint_0 .. joint_15)
+    label_names       the 6 labels, in order (light, heavy, hard, soft, non_slippery, slippery)
+    use_labels        bool (False: the no-label ablation)
+    normalization     {tactile_mean, tactile_std, joints_mean, joints_std, target_mean,
+                       target_std}: tensors (also in the state dict as buffers)
+    state_dict        the model's parameters and buffers (the normalised adjacency included)
+    training          plain dict: data file, lr, batch, betas, eps, seed, epochs, preprocess
+                      settings, train/validation trial ids, device, ...
+    epoch, best_val, best_epoch, history   progress (history: per-epoch dicts)
+    optimizer, rng    for resuming (Adam state; torch and shuffling-generator RNG states)
+    project_version, torch_version, created
+
+``load_checkpoint(path, layout, model_name)`` refuses a checkpoint made for another skin layout
+(fingerprint mismatch) or another model name with a :class:`CheckpointError` naming both, and a
+truncated or corrupt file with one naming the file.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from pathlib import Path
+from typing import Optional, Tuple
+
+import torch
+
+from learned_prior.demos import JOINT_NAMES, LABEL_NAMES
+from learned_prior.models import ModelConfig, TactileJointModel, build_from_config
+
+FORMAT = "hybrid-ctrl-checkpoint"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, unreadable, or made for another layout or model."""
+
+
+def project_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("hybrid-ctrl")
+    except Exception:  # not installed
+        return "unknown"
+
+
+def layout_info(layout) -> dict:
+    """``{name, fingerprint, num_taxels}`` of a SkinLayout (or of such a dict)."""
+    if isinstance(layout, dict):
+        return {"name": str(layout["name"]), "fingerprint": str(layout["fingerprint"]),
+                "num_taxels": int(layout["num_taxels"])}
+    return {"name": str(layout.name), "fingerprint": str(layout.fingerprint), "num_taxels": int(layout.num_taxels)}
+
+
+def _plain(value):
+    """Tuples -> lists, numpy scalars -> Python, Paths -> str (weights_only-safe values)."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu()
+    if isinstance(value, (Path, str)):
+        return str(value)  # also str subclasses (e.g. torch's TorchVersion), which weights_only refuses
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):  # numpy arrays and scalars
+        return _plain(value.tolist())
+    return value
+
+
+def make_checkpoint(model: TactileJointModel, layout, training: Optional[dict] = None, **progress) -> dict:
+    """The checkpoint dict of ``model`` (see the module docstring); ``progress``: epoch,
+    best_val, best_epoch, history, optimizer (a state dict), rng (a dict of tensors)."""
+    cfg = model.config
+    info = layout_info(layout)
+    if info["num_taxels"] != cfg.num_taxels:
+        raise CheckpointError(f"model {cfg.name} has {cfg.num_taxels} nodes but layout {info['name']} "
+                              f"has {info['num_taxels']} taxels")
+    out = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": cfg.to_dict(), "layout": info,
+           "joint_names": list(JOINT_NAMES), "label_names": list(LABEL_NAMES), "use_labels": bool(cfg.use_labels),
+           "normalization": model.normalization(),
+           "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+           "training": _plain(training or {}), "project_version": project_version(),
+           "torch_version": str(torch.__version__), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    for key in ("epoch", "best_val", "best_epoch", "history"):
+        out[key] = _plain(progress.get(key))
+    out["optimizer"] = progress.get("optimizer")
+    out["rng"] = progress.get("rng")
+    return out
+
+
+def save_checkpoint(path, model: TactileJointModel, layout, training: Optional[dict] = None,
+                    **progress) -> Path:
+    """Write atomically (temp file beside it, then ``os.replace``)."""
+    return write_checkpoint(path, make_checkpoint(model, layout, training, **progress))
+
+
+def write_checkpoint(path, checkpoint: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        torch.save(checkpoint, tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def read_checkpoint(path, map_location="cpu") -> dict:
+    """The checkpoint dict, loaded with ``weights_only=True`` and checked for its format."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:  # truncated zip, garbage, unsafe pickle, ...
+        lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+        unsafe = [line for line in lines if "WeightsUnpickler error" in line]
+        detail = unsafe[0] if unsafe else (lines[0] if lines else "")
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt?): "
+                              f"{type(error).__name__}: {detail}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a hybrid-ctrl checkpoint (no format {FORMAT!r})")
+    if ckpt.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format_version {ckpt.get('format_version')!r} is not "
+                              f"supported (this reader reads {FORMAT_VERSION})")
+    for key in ("model", "layout", "state_dict", "label_names"):
+        if key not in ckpt:
+            raise CheckpointError(f"{path}: checkpoint lacks {key!r}")
+    if tuple(ckpt["label_names"]) != LABEL_NAMES:
+        raise CheckpointError(f"{path}: label order {ckpt['label_names']} differs from {list(LABEL_NAMES)}")
+    return ckpt
+
+
+def check_compatible(ckpt: dict, path, layout=None, model_name: Optional[str] = None) -> None:
+    """Raise CheckpointError unless ``ckpt`` is for ``layout`` (fingerprint) and ``model_name``."""
+    saved = ckpt["layout"]
+    if layout is not None:
+        fingerprint = layout if isinstance(layout, str) else layout.fingerprint
+        name = "" if isinstance(layout, str) else f" {layout.name!r}"
+        if fingerprint != saved["fingerprint"]:
+            raise CheckpointError(f"{path}: checkpoint was trained for skin layout {saved['name']!r} (fingerprint "
+                                  f"{saved['fingerprint']}), but the given layout{name} has fingerprint "
+                                  f"{fingerprint}: retrain on demonstrations recorded with this layout")
+    if model_name is not None and model_name != ckpt["model"]["name"]:
+        raise CheckpointError(f"{path}: checkpoint holds model {ckpt['model']['name']!r}, not the requested "
+                              f"{model_name!r}")
+
+
+def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> TactileJointModel:
+    try:
+        config = ModelConfig.from_dict(ckpt["model"])
+        model = build_from_config(config)
+        model.load_state_dict(ckpt["state_dict"])
+    except (RuntimeError, TypeError, KeyError, ValueError) as error:
+        raise CheckpointError(f"{path}: state does not fit model {ckpt['model'].get('name')!r}: "
+                              f"{str(error).splitlines()[0]}") from None
+    return model.to(device).eval()
+
+
+def load_checkpoint(path, layout=None, model_name: Optional[str] = None, device="cpu",
+                    check_graph: bool = True) -> Tuple[TactileJointModel, dict]:
+    """(model in eval mode, checkpoint dict). ``layout``: a SkinLayout or a fingerprint.
+
+    With a SkinLayout and ``check_graph``, the stored adjacency is compared with the graph
+    built now; a difference (the graph construction changed since training) is a warning and
+    the stored one is used, so the model computes what it was trained to compute."""
+    ckpt = read_checkpoint(path)
+    check_compatible(ckpt, path, layout, model_name)
+    model = model_from_checkpoint(ckpt, path, device)
+    if check_graph and layout is not None and not isinstance(layout, str) and model.config.gcn:
+        from learned_prior.graph import build_graph
+
+        now = build_graph(layout).normalized
+        if not torch.allclose(now, model.adjacency.cpu(), atol=1e-6):
+            warnings.warn(f"{path}: the taxel graph of {layout.name!r} built now differs from the one stored "
+                          f"in the checkpoint; using the stored one", stacklevel=2)
+    return model, ckpt

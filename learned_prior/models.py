@@ -1,0 +1,360 @@
+"""The paper's networks (Table I) and a compact one, by name.
+
+Every model maps one sample ``(tactile (B, N, 3), joints (B, 16), labels (B, 6))`` to the
+joint vector 10 steps (0.1 s) ahead ``(B, 16)``, rad. ReLU follows every layer but the output
+layer; no pooling, no dropout (Sec. IV-B).
+
+=============  ===============================  ==========================================
+name           tactile path                     head (after concatenating joints, labels)
+=============  ===============================  ==========================================
+model-i        GCN 3-14-28-56-112-112-112       FC 8000-1000-120-50, out 16
+model-ii       GCN 3-14-28-56-112               FC 8000-1000-120-50, out 16
+model-iii      GCN 3-14-28-56                   FC 8000-1000-120-50, out 16
+model-iv       none (raw 3N values)             FC 1500-3000-1500-700-350-100-50, out 16
+gcn-compact    GCN as model-i, then a per-node  FC 512-120-50, out 16
+               linear 112 -> 8 (shared weights)
+=============  ===============================  ==========================================
+
+GCN models flatten the last graph layer's node features (N x C, node-major) and concatenate
+the 16 joint angles and the 6 labels before the first FC layer (Table I's "Input to FC");
+model-iv concatenates the raw 3N tactile values, the joints and the labels. With
+``use_labels=False`` (the paper's no-label ablation, Sec. V-C) the 6 label inputs are dropped:
+the first layer has 6 fewer inputs and the labels passed to ``forward`` are ignored.
+
+**The FC input size.** Table I gives 45,472 tactile features for models I and II and 22,736
+for model III, i.e. 406 x 112 and 406 x 56: 406 nodes, although the paper's own sensor count
+is 384 (4 x 24 + 18 x 16, Sec. III-A) and Table I's "Input to Conv" says 384 chips x 3 axes.
+406 = 384 + 22 = 384 + 16 joints + 6 labels, so the likeliest reading is that the authors'
+graph carried the 22 non-tactile inputs as extra nodes (or the count is a slip); the same table
+lists the joints and labels *separately* as FC inputs, which is what is built here. With the
+paper-384 layout the FC input is therefore 384 x 112 + 16 + 6 = 43,030 (models I, II) and
+384 x 56 + 22 = 21,526 (model III); the first FC layer of model I has 43,030 x 8,000 = 344 M
+weights (1.38 GB in fp32) and model I 352 M parameters in all. Sizes follow the layout's N
+(xela-368: 368 x 112 + 22).
+
+**Graph layer.** :class:`DenseGCNConv` is PyG's ``GCNConv`` computed with a dense normalised
+adjacency, ``A_hat @ (X @ W^T) + b``, batched over (B, N, C); it equals PyG's output to 1e-5
+(tested). At N = 384 on a CPU it beats PyG's scatter-based message passing (six layers,
+batch 1: 0.83 vs 2.06 ms on two quiet cores per the measured-figures file; 1.3 vs 1.6 ms on
+one loaded core in ``benchmarks/models.py``); it is bound by the dense 384 x 384 products
+(64 MFLOP for the six layers), so a sparse CSR ``A_hat`` would be the next step (2.7x
+faster in a quick check, but torch's CSR support is still beta).
+
+**Normalisation.** Inputs and the target are standardised inside the model with buffers
+(``tactile_mean/std`` per channel (3,), ``joints_mean/std`` and ``target_mean/std`` per joint
+(16,)), set from the training split by :meth:`TactileJointModel.set_normalization` and saved in
+the state dict; labels (0/1) pass unchanged. ``forward`` returns radians;
+``forward_normalized`` returns the standardised prediction (what training's MSE is taken on).
+Standard deviations are floored (tactile 1e-3 N, joints 1e-3 rad) so a channel that never
+moved in the training data does not blow up at run time.
+
+The registry :data:`MODELS` maps names to :class:`ModelConfig`; :func:`build_model` builds
+one for a layout; :func:`count_parameters` counts a config's parameters without allocating it
+(model I would take 1.4 GB); :func:`describe_models` is the plain-data summary for
+``hybrid-ctrl info``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Dict, Optional, Sequence, Tuple
+
+import torch
+from torch import nn
+
+NUM_JOINTS = 16
+NUM_LABELS = 6
+TACTILE_CHANNELS = 3
+HORIZON = 10  # steps of 10 ms ahead
+STD_FLOOR = {"tactile": 1e-3, "joints": 1e-3, "target": 1e-3}
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """One architecture. ``gcn`` empty -> an MLP on the raw tactile values."""
+
+    name: str
+    gcn: Tuple[int, ...] = ()
+    fc: Tuple[int, ...] = ()
+    node_reduction: int = 0  # > 0: a per-node linear C_last -> node_reduction before flattening
+    use_labels: bool = True
+    num_taxels: int = 384
+    in_channels: int = TACTILE_CHANNELS
+    num_joints: int = NUM_JOINTS
+    num_labels: int = NUM_LABELS
+    horizon: int = HORIZON
+    description: str = ""
+
+    @property
+    def kind(self) -> str:
+        return "gcn" if self.gcn else "mlp"
+
+    @property
+    def node_features(self) -> int:
+        """Channels per node entering the head (after the optional reduction)."""
+        if not self.gcn:
+            return self.in_channels
+        return self.node_reduction or self.gcn[-1]
+
+    @property
+    def head_inputs(self) -> int:
+        """Size of the first FC layer's input."""
+        return self.num_taxels * self.node_features + self.num_joints + (self.num_labels if self.use_labels else 0)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["gcn"], d["fc"] = list(self.gcn), list(self.fc)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        d = {k: v for k, v in d.items() if k in known}
+        d["gcn"], d["fc"] = tuple(int(x) for x in d.get("gcn", ())), tuple(int(x) for x in d.get("fc", ()))
+        return cls(**d)
+
+
+PAPER_FC = (8000, 1000, 120, 50)
+MODELS: Dict[str, ModelConfig] = {
+    "model-i": ModelConfig("model-i", (14, 28, 56, 112, 112, 112), PAPER_FC,
+                           description="Table I Model I: 6 graph layers, FC 8000-1000-120-50"),
+    "model-ii": ModelConfig("model-ii", (14, 28, 56, 112), PAPER_FC,
+                            description="Table I Model II: 4 graph layers, FC 8000-1000-120-50"),
+    "model-iii": ModelConfig("model-iii", (14, 28, 56), PAPER_FC,
+                             description="Table I Model III: 3 graph layers, FC 8000-1000-120-50"),
+    "model-iv": ModelConfig("model-iv", (), (1500, 3000, 1500, 700, 350, 100, 50),
+                            description="Table I Model IV: MLP on the raw tactile values"),
+    "gcn-compact": ModelConfig("gcn-compact", (14, 28, 56, 112, 112, 112), (512, 120, 50), node_reduction=8,
+                               description="Model I's graph layers, per-node 112->8, FC 512-120-50 "
+                                           "(real-time on a CPU)"),
+}
+
+
+def model_config(name: str, num_taxels: int = 384, use_labels: bool = True, **overrides) -> ModelConfig:
+    """The registered config ``name`` sized for ``num_taxels`` nodes (``overrides`` replace fields)."""
+    if name not in MODELS:
+        raise KeyError(f"no model named {name!r}; known: {', '.join(MODELS)}")
+    return dataclasses.replace(MODELS[name], num_taxels=int(num_taxels), use_labels=bool(use_labels), **overrides)
+
+
+# ----------------------------------------------------------------------------- layers
+
+
+class DenseGCNConv(nn.Module):
+    r"""Graph convolution of Kipf & Welling with a dense normalised adjacency.
+
+    .. math::
+        X' = \hat{D}^{-1/2} \hat{A} \hat{D}^{-1/2} X W^\top + b, \qquad \hat{A} = A + I,
+        \; \hat{D}_{ii} = \textstyle\sum_j \hat{A}_{ij}
+
+    (the paper's Eq. 2 before the activation). The caller passes the normalised adjacency
+    ``adj`` = :math:`\hat{D}^{-1/2}\hat{A}\hat{D}^{-1/2}` (:func:`learned_prior.graph.normalized_adjacency`);
+    the result equals ``torch_geometric.nn.GCNConv(in_channels, out_channels)`` with the same
+    ``lin.weight`` and ``bias`` (glorot weight, zero bias at reset, as PyG).
+
+    Args:
+        in_channels: C_in, features per node.
+        out_channels: C_out.
+        bias: add a learnable bias b (C_out,).
+
+    Shapes:
+        - x: (B, N, C_in) or (N, C_in)
+        - adj: (N, N), shared by the batch
+        - output: (B, N, C_out) or (N, C_out)
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, bias: bool = True):
+        super().__init__()
+        self.in_channels, self.out_channels = in_channels, out_channels
+        self.weight = nn.Parameter(torch.empty(out_channels, in_channels))
+        self.bias = nn.Parameter(torch.empty(out_channels)) if bias else None
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        if self.weight.is_meta:
+            return
+        nn.init.xavier_uniform_(self.weight)  # PyG's "glorot"
+        if self.bias is not None:
+            nn.init.zeros_(self.bias)
+
+    def forward(self, x: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
+        out = torch.matmul(adj, torch.matmul(x, self.weight.t()))
+        return out + self.bias if self.bias is not None else out
+
+    def extra_repr(self) -> str:
+        return f"{self.in_channels}, {self.out_channels}"
+
+
+def _mlp(sizes: Sequence[int]) -> nn.Sequential:
+    """Linear layers through ``sizes``, ReLU after every one but the last."""
+    layers = []
+    for i, (a, b) in enumerate(zip(sizes, sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+# ----------------------------------------------------------------------------- models
+
+
+class TactileJointModel(nn.Module):
+    """A GCN (``config.gcn`` non-empty) or MLP from (tactile, joints, labels) to joints ahead.
+
+    Shapes: tactile (B, N, 3) newtons (s1, s2, f_n per taxel), joints (B, 16) rad,
+    labels (B, 6) 0/1 (ignored with ``use_labels=False``); output (B, 16) rad."""
+
+    def __init__(self, config: ModelConfig, adjacency: Optional[torch.Tensor] = None):
+        super().__init__()
+        self.config = config
+        n = config.num_taxels
+        if config.gcn:
+            if adjacency is None:  # placeholder, e.g. filled by load_state_dict
+                adjacency = torch.zeros(n, n)
+            if tuple(adjacency.shape) != (n, n):
+                raise ValueError(f"adjacency is {tuple(adjacency.shape)}, expected ({n}, {n})")
+            self.register_buffer("adjacency", adjacency.detach().clone().float())
+            channels = (config.in_channels,) + tuple(config.gcn)
+            self.convs = nn.ModuleList(DenseGCNConv(a, b) for a, b in zip(channels, channels[1:]))
+            self.reduce = nn.Linear(config.gcn[-1], config.node_reduction) if config.node_reduction else None
+        else:
+            self.convs = nn.ModuleList()
+            self.reduce = None
+        self.head = _mlp((config.head_inputs,) + tuple(config.fc) + (config.num_joints,))
+        j = config.num_joints
+        for name, size in (("tactile", config.in_channels), ("joints", j), ("target", j)):
+            self.register_buffer(f"{name}_mean", torch.zeros(size))
+            self.register_buffer(f"{name}_std", torch.ones(size))
+
+    # normalisation -------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def set_normalization(self, tactile: torch.Tensor, joints: torch.Tensor, target: torch.Tensor) -> dict:
+        """Set the buffers from training arrays: tactile (n, N, 3), joints (n, 16), target (n, 16)."""
+        stats = normalization_stats(tactile, joints, target)
+        for key, value in stats.items():
+            getattr(self, key).copy_(value)
+        return stats
+
+    def normalization(self) -> Dict[str, torch.Tensor]:
+        return {f"{k}_{s}": getattr(self, f"{k}_{s}").detach().cpu().clone()
+                for k in ("tactile", "joints", "target") for s in ("mean", "std")}
+
+    # forward -------------------------------------------------------------------------------
+
+    def node_features(self, tactile: torch.Tensor, layer: int = -1) -> torch.Tensor:
+        """Graph layer ``layer``'s output after its ReLU (default the last): (B, N, C_layer).
+
+        GCN models only; ``layer`` counts from 0 like a list index (-1 the last)."""
+        if not self.config.gcn:
+            raise ValueError(f"{self.config.name} has no graph layers")
+        stop = range(len(self.convs))[layer] + 1
+        h = (tactile - self.tactile_mean) / self.tactile_std
+        for conv in self.convs[:stop]:
+            h = torch.relu(conv(h, self.adjacency))
+        return h
+
+    def forward_normalized(self, tactile: torch.Tensor, joints: torch.Tensor,
+                           labels: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """The standardised prediction ``(q_ahead - target_mean) / target_std``: (B, 16)."""
+        b = tactile.shape[0]
+        if self.config.gcn:
+            h = self.node_features(tactile)
+            if self.reduce is not None:
+                h = torch.relu(self.reduce(h))
+        else:
+            h = (tactile - self.tactile_mean) / self.tactile_std
+        parts = [h.reshape(b, -1), (joints - self.joints_mean) / self.joints_std]
+        if self.config.use_labels:
+            if labels is None:
+                raise ValueError(f"{self.config.name} was built with labels: pass labels (B, 6)")
+            parts.append(labels.to(h.dtype))
+        return self.head(torch.cat(parts, dim=1))
+
+    def forward(self, tactile: torch.Tensor, joints: torch.Tensor,
+                labels: Optional[torch.Tensor] = None) -> torch.Tensor:
+        return self.forward_normalized(tactile, joints, labels) * self.target_std + self.target_mean
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+def normalization_stats(tactile, joints, target) -> Dict[str, torch.Tensor]:
+    """Means and floored standard deviations (see the module docstring), float32."""
+    tactile = torch.as_tensor(tactile, dtype=torch.float64).reshape(-1, TACTILE_CHANNELS)
+    joints = torch.as_tensor(joints, dtype=torch.float64)
+    target = torch.as_tensor(target, dtype=torch.float64)
+    out = {}
+    for key, x in (("tactile", tactile), ("joints", joints), ("target", target)):
+        out[f"{key}_mean"] = x.mean(0).float()
+        out[f"{key}_std"] = x.std(0, unbiased=False).clamp_min(STD_FLOOR[key]).float()
+    return out
+
+
+# ----------------------------------------------------------------------------- building
+
+
+def build_from_config(config: ModelConfig, adjacency: Optional[torch.Tensor] = None,
+                      device=None) -> TactileJointModel:
+    """A model for ``config``; ``device="meta"`` allocates nothing (shapes only)."""
+    if device is not None and torch.device(device).type == "meta":
+        with torch.device("meta"):
+            return TactileJointModel(config, None if adjacency is None else adjacency.to("meta"))
+    model = TactileJointModel(config, adjacency)
+    return model.to(device) if device is not None else model
+
+
+def build_model(name: str, layout, use_labels: bool = True, device=None, graph=None,
+                **overrides) -> TactileJointModel:
+    """Model ``name`` for a skin layout (its taxel graph built here unless ``graph`` is given).
+
+    ``overrides`` replace config fields (e.g. ``fc=(64, 32)`` for a shrunken test model)."""
+    from learned_prior.graph import build_graph
+
+    config = model_config(name, layout.num_taxels, use_labels, **overrides)
+    adjacency = None
+    if config.gcn:
+        graph = graph if graph is not None else build_graph(layout)
+        adjacency = graph.normalized
+    return build_from_config(config, adjacency, device)
+
+
+def count_parameters(config: ModelConfig) -> Dict[str, int]:
+    """Parameters per part and in total, from the config alone (nothing allocated)."""
+    channels = (config.in_channels,) + tuple(config.gcn)
+    gcn = sum(a * b + b for a, b in zip(channels, channels[1:]))
+    reduce = (config.gcn[-1] * config.node_reduction + config.node_reduction) if config.gcn and config.node_reduction else 0
+    sizes = (config.head_inputs,) + tuple(config.fc) + (config.num_joints,)
+    layers = [a * b + b for a, b in zip(sizes, sizes[1:])]
+    return {"graph_layers": gcn, "node_reduction": reduce, "head": sum(layers), "first_fc": layers[0],
+            "total": gcn + reduce + sum(layers)}
+
+
+def describe_models(layout=None, num_taxels: Optional[int] = None) -> dict:
+    """Plain data for ``hybrid-ctrl info``: every registered model's sizes and parameter
+    counts (with and without labels) for a layout (default paper-384), and the graph summary."""
+    graph = None
+    if layout is None and num_taxels is None:
+        from plant.skin_layout import load_layout
+
+        layout = load_layout("paper-384")
+    if layout is not None:
+        from learned_prior.graph import build_graph
+
+        num_taxels = layout.num_taxels
+        graph = build_graph(layout).summary()
+        graph.pop("patch_links", None)
+    models = {}
+    for name in MODELS:
+        cfg = model_config(name, num_taxels)
+        counts = count_parameters(cfg)
+        models[name] = {"kind": cfg.kind, "gcn": list(cfg.gcn), "fc": list(cfg.fc),
+                        "node_reduction": cfg.node_reduction, "fc_inputs": cfg.head_inputs,
+                        "parameters": counts["total"],
+                        "parameters_no_labels": count_parameters(model_config(name, num_taxels, False))["total"],
+                        "fp32_megabytes": round(counts["total"] * 4 / 1e6, 1),
+                        "description": cfg.description}
+    return {"num_taxels": num_taxels, "graph": graph, "models": models,
+            "horizon_steps": HORIZON, "inputs": {"tactile": [num_taxels, TACTILE_CHANNELS],
+                                                 "joints": NUM_JOINTS, "labels": NUM_LABELS}}

@@ -1,0 +1,118 @@
+"""``GcnPolicy``: the learned prior as a Drake LeafSystem.
+
+Input ports (vector-valued):
+
+- ``hand.state`` (32): measured q then v, joint_0 .. joint_15 (only q is used);
+- ``hand.tactile`` (3 N): taxel k at ``[3k:3k+3]`` = (shear t1, shear t2, normal), newtons;
+- ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``, 0/1 (ignored by a
+  model trained without labels).
+
+Output ports (both read the discrete state, so neither depends directly on an input):
+
+- ``proposal`` (16): the proposed joint targets, rad;
+- ``status`` (3): 0 ``held`` (1 if the last tick held the proposal), 1 ``holds`` (count),
+  2 ``updates`` (ticks that ran the network).
+
+A periodic discrete update every ``control_period`` (10 ms, the rate the demonstrations were
+recorded and resampled at) runs one forward pass under ``torch.inference_mode()`` with the
+model's one fixed taxel graph (its normalised adjacency is a buffer of the model). The
+network predicts the joint vector 10 steps (0.1 s) ahead (the paper's training target); the
+policy outputs that prediction *directly* as the joint target, as the paper drove the hand
+with it: with the hand's PD gains the measured joints lag the target, which is what a target
+0.1 s ahead compensates. ``blend`` < 1 low-passes the proposals instead,
+``proposal <- proposal + blend (prediction - proposal)``. The safety filter downstream
+clips and rate-limits whatever comes out.
+
+Any non-finite input (q, tactile or labels) or output holds the last proposal (``held``).
+At initialisation the proposal is the prediction for the initial inputs, or the measured q
+when those are not finite, or zeros. The network and its inference state are not in the
+Context: one GcnPolicy serves one simulation at a time.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Union
+
+import numpy as np
+import torch
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+NJ = 16
+STATUS_HELD, STATUS_HOLDS, STATUS_UPDATES = 0, 1, 2
+STATUS_SIZE = 3
+
+
+class GcnPolicy(LeafSystem):
+    """Proposes joint targets from touch, joint angles and property labels."""
+
+    def __init__(self, model_or_checkpoint: Union[str, "torch.nn.Module"], layout, control_period: float = 0.01,
+                 blend: float = 1.0, device: str = "cpu", model_name: Optional[str] = None):
+        super().__init__()
+        if isinstance(model_or_checkpoint, torch.nn.Module):
+            model = model_or_checkpoint
+            if model.config.num_taxels != layout.num_taxels:
+                raise ValueError(f"model {model.config.name} has {model.config.num_taxels} nodes, layout "
+                                 f"{layout.name} has {layout.num_taxels} taxels")
+            self.checkpoint = None
+        else:
+            from learned_prior.checkpoint import load_checkpoint
+
+            model, self.checkpoint = load_checkpoint(model_or_checkpoint, layout, model_name, device)
+        if not 0.0 < blend <= 1.0:
+            raise ValueError(f"blend must be in (0, 1], got {blend}")
+        self.model = model.to(device).eval()
+        self.device = torch.device(device)
+        self.layout = layout
+        self.control_period = float(control_period)
+        self.blend = float(blend)
+        n = layout.num_taxels
+        self._n = n
+        self._state = self.DeclareVectorInputPort("hand.state", 2 * NJ)
+        self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * n)
+        self._labels = self.DeclareVectorInputPort("labels", 6)
+        self._proposal_index = self.DeclareDiscreteState(BasicVector(np.zeros(NJ)))
+        self._status_index = self.DeclareDiscreteState(BasicVector(np.zeros(STATUS_SIZE)))
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.control_period, 0.0, self._update)
+        self.DeclareStateOutputPort("proposal", self._proposal_index)
+        self.DeclareStateOutputPort("status", self._status_index)
+
+    def predict(self, q: np.ndarray, tactile: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """One forward pass: q (16,), tactile (3N,) or (N, 3), labels (6,) -> (16,) rad."""
+        with torch.inference_mode():
+            t = torch.as_tensor(np.asarray(tactile, np.float32).reshape(1, self._n, 3), device=self.device)
+            j = torch.as_tensor(np.asarray(q, np.float32).reshape(1, NJ), device=self.device)
+            l = torch.as_tensor(np.asarray(labels, np.float32).reshape(1, 6), device=self.device)
+            return self.model(t, j, l)[0].double().cpu().numpy()
+
+    def _inputs(self, context):
+        return (self._state.Eval(context)[:NJ], self._tactile.Eval(context), self._labels.Eval(context))
+
+    def _initialize(self, context, discrete_state):
+        proposal = np.zeros(NJ)
+        if self._state.HasValue(context):
+            q = self._state.Eval(context)[:NJ]
+            if np.all(np.isfinite(q)):
+                proposal = np.array(q, float)
+            if self._tactile.HasValue(context) and self._labels.HasValue(context):
+                q, tactile, labels = self._inputs(context)
+                if all(np.all(np.isfinite(x)) for x in (q, tactile, labels)):
+                    pred = self.predict(q, tactile, labels)
+                    if np.all(np.isfinite(pred)):
+                        proposal = pred
+        discrete_state.get_mutable_vector(self._proposal_index).SetFromVector(proposal)
+
+    def _update(self, context, discrete_state):
+        last = context.get_discrete_state(self._proposal_index).get_value()
+        status = np.array(context.get_discrete_state(self._status_index).get_value())
+        q, tactile, labels = self._inputs(context)
+        proposal, held = last, True
+        if all(np.all(np.isfinite(x)) for x in (q, tactile, labels)):
+            pred = self.predict(q, tactile, labels)
+            status[STATUS_UPDATES] += 1
+            if np.all(np.isfinite(pred)):
+                proposal, held = last + self.blend * (pred - last), False
+        status[STATUS_HELD] = float(held)
+        status[STATUS_HOLDS] += float(held)
+        discrete_state.get_mutable_vector(self._proposal_index).SetFromVector(proposal)
+        discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)

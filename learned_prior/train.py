@@ -1,0 +1,313 @@
+"""Training: the paper's settings (Sec. IV-B) where they fit, resumable and seeded.
+
+``train(TrainConfig(model=..., data="demos.h5", epochs=N, out=DIR))`` or
+``hybrid-ctrl train --model NAME --data demos.h5 --epochs N --out DIR``:
+
+1. reads the demonstrations (``learned_prior.demos``), rebuilds their skin layout from the
+   YAML stored in the file (so a user's layout needs no file of its own) and preprocesses them
+   (``learned_prior.preprocess``: trim, smooth, resample to 330 steps, target 10 steps ahead,
+   70/30 split *by trial*);
+2. builds the model for that layout, sets its input/target normalisation from the
+   *training* split (stored in the model's buffers, hence in every checkpoint);
+3. trains with Adam (lr 1e-5, betas 0.9/0.999, eps 1e-8 as the paper), batch 100 (training
+   and validation), shuffled by a seeded generator, on the MSE between the predicted and the
+   recorded joint vector 10 steps ahead, both standardised per joint with the training
+   split's statistics (a per-joint weighted MSE in rad; the rad RMSE is reported too);
+4. after every epoch writes ``metrics.csv`` (epoch, train_loss, val_loss, val_rmse_rad,
+   lr, seconds; TensorBoard scalars too when the ``tensorboard`` package is installed),
+   ``last.pt`` (model, Adam state, epoch, RNG states, history) and, when the validation loss
+   improved, ``best.pt``. All writes are atomic.
+
+``--epochs`` is the *total*: ``--resume`` loads ``DIR/last.pt`` (same model name, labels
+setting and skin layout, or an error) and runs the remaining epochs, restoring the optimizer,
+the RNG states and the best-so-far, so an interrupted run continues as if it had not stopped.
+
+**On a CPU the paper's lr does not converge in reach.** The paper trained 5,000 epochs at
+lr 1e-5 on a V100. Model I's first FC layer alone makes an epoch about 4 min on these 2-core
+machines before the backward pass; gcn-compact takes about 0.46 s per batch of 100 (85 s per
+epoch of 18,410 samples). For a CPU run use gcn-compact with ``--lr 1e-3`` and tens of epochs;
+``--device auto`` (the default) uses CUDA when present.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import torch
+
+from learned_prior.checkpoint import CheckpointError, layout_info, make_checkpoint, read_checkpoint, write_checkpoint
+from learned_prior.models import MODELS, TactileJointModel, build_model
+from learned_prior.preprocess import PreprocessConfig, Samples, Split, build_split
+
+CSV_FIELDS = ("epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds")
+
+
+@dataclass
+class TrainConfig:
+    model: str = "gcn-compact"
+    data: Optional[str] = None
+    out: str = "runs/train"
+    epochs: int = 10
+    lr: float = 1e-5
+    batch: int = 100
+    betas: Tuple[float, float] = (0.9, 0.999)
+    eps: float = 1e-8
+    use_labels: bool = True
+    seed: int = 0
+    resume: bool = False
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    progress: bool = True
+    tensorboard: bool = True
+    threads: Optional[int] = None  # torch.set_num_threads
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    model_overrides: Dict[str, object] = field(default_factory=dict)  # e.g. {"fc": (64,)} (tests)
+
+    def settings(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["betas"] = list(self.betas)
+        d["model_overrides"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.model_overrides.items()}
+        return d
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device is available to this torch build")
+    return device
+
+
+def layout_from_demos(demos):
+    """The skin layout of a demo file, rebuilt from its stored YAML (fingerprint checked)."""
+    import yaml
+
+    from plant.skin_layout import load_layout, parse_layout
+
+    header = demos.header
+    if header.layout_yaml:
+        layout = parse_layout(yaml.safe_load(header.layout_yaml), f"{demos.path}:/layout/yaml")
+    else:
+        layout = load_layout(header.layout_name, check_surface=False)
+    if layout.fingerprint != header.layout_fingerprint:
+        raise ValueError(f"{demos.path}: stored layout {header.layout_name!r} has fingerprint {layout.fingerprint}, "
+                         f"the file says {header.layout_fingerprint}")
+    return layout
+
+
+def load_split(data, preprocess: PreprocessConfig = PreprocessConfig()) -> Tuple[Split, object]:
+    """(preprocessed split, skin layout) of a demo file."""
+    from learned_prior.demos import load_demos
+
+    demos = load_demos(data)
+    return build_split(demos, preprocess), layout_from_demos(demos)
+
+
+class _Tensors:
+    """A Samples set as float32 tensors on a device."""
+
+    def __init__(self, samples: Samples, device):
+        self.tactile = torch.as_tensor(np.asarray(samples.tactile), dtype=torch.float32, device=device)
+        self.joints = torch.as_tensor(np.asarray(samples.joints), dtype=torch.float32, device=device)
+        self.labels = torch.as_tensor(np.asarray(samples.labels), dtype=torch.float32, device=device)
+        self.target = torch.as_tensor(np.asarray(samples.target), dtype=torch.float32, device=device)
+
+    def __len__(self) -> int:
+        return len(self.joints)
+
+    def batch(self, index):
+        return self.tactile[index], self.joints[index], self.labels[index], self.target[index]
+
+
+def _loss(model: TactileJointModel, tactile, joints, labels, target) -> torch.Tensor:
+    pred = model.forward_normalized(tactile, joints, labels)
+    return torch.mean((pred - (target - model.target_mean) / model.target_std) ** 2)
+
+
+@torch.inference_mode()
+def evaluate(model: TactileJointModel, data: _Tensors, batch: int = 100) -> Tuple[float, float]:
+    """(normalised MSE, RMSE in rad) over ``data``, in batches."""
+    model.eval()
+    total, sq_rad, n = 0.0, 0.0, len(data)
+    for start in range(0, n, batch):
+        t, j, l, y = data.batch(slice(start, start + batch))
+        pred = model.forward_normalized(t, j, l)
+        norm_target = (y - model.target_mean) / model.target_std
+        total += float(torch.sum((pred - norm_target) ** 2))
+        sq_rad += float(torch.sum(((pred - norm_target) * model.target_std) ** 2))
+    count = max(n, 1) * data.target.shape[1]
+    return total / count, math.sqrt(sq_rad / count)
+
+
+def _rng_state(generator: torch.Generator) -> dict:
+    state = {"torch": torch.get_rng_state(), "shuffle": generator.get_state(),
+             "python": torch.tensor(list(random.getstate()[1]), dtype=torch.int64)}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _restore_rng(state: dict, generator: torch.Generator) -> None:
+    torch.set_rng_state(state["torch"])
+    generator.set_state(state["shuffle"])
+    random.setstate((3, tuple(int(x) for x in state["python"].tolist()), None))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _write_csv(path: Path, rows: List[dict]) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: row.get(k) for k in CSV_FIELDS})
+
+
+def _tensorboard(out: Path, enabled: bool):
+    if not enabled:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # the tensorboard package is optional
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=print) -> dict:
+    """Train (or resume) per ``cfg``; ``split`` and ``layout`` replace reading ``cfg.data``.
+
+    Returns a summary: best_val, best_epoch, epochs_run, last_epoch, paths, sizes."""
+    if cfg.model not in MODELS:
+        raise KeyError(f"no model named {cfg.model!r}; known: {', '.join(MODELS)}")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    device = resolve_device(cfg.device)
+    if split is None:
+        if cfg.data is None:
+            raise ValueError("no data: give TrainConfig.data (a demos.h5) or a split")
+        split, file_layout = load_split(cfg.data, cfg.preprocess)
+        layout = layout or file_layout
+    if layout is None:
+        raise ValueError("a split needs its skin layout")
+    if len(split.train) == 0:
+        raise ValueError("the training split is empty (too few trials?)")
+    if split.train.tactile.shape[1] != layout.num_taxels:
+        raise ValueError(f"data has {split.train.tactile.shape[1]} taxels, layout {layout.name} has "
+                         f"{layout.num_taxels}")
+
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed % 2**32)
+    torch.manual_seed(cfg.seed)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    model = build_model(cfg.model, layout, cfg.use_labels, **cfg.model_overrides)
+    train_set, val_set = _Tensors(split.train, device), _Tensors(split.validation, device)
+    model.set_normalization(train_set.tactile.cpu(), train_set.joints.cpu(), train_set.target.cpu())
+    model.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)
+
+    settings = cfg.settings()
+    settings.update(train_trials=list(split.train_trials), validation_trials=list(split.validation_trials),
+                    train_samples=len(split.train), validation_samples=len(split.validation),
+                    device=str(device))
+    history: List[dict] = []
+    start, best_val, best_epoch = 1, math.inf, 0
+    last_path, best_path, csv_path = out / "last.pt", out / "best.pt", out / "metrics.csv"
+    if cfg.resume and last_path.is_file():
+        ckpt = read_checkpoint(last_path)
+        saved = ckpt["model"]
+        problems = []
+        if saved["name"] != cfg.model:
+            problems.append(f"model {saved['name']!r} (requested {cfg.model!r})")
+        if bool(saved["use_labels"]) != cfg.use_labels:
+            problems.append(f"use_labels {saved['use_labels']} (requested {cfg.use_labels})")
+        if ckpt["layout"]["fingerprint"] != layout.fingerprint:
+            problems.append(f"skin layout {ckpt['layout']['name']!r} fingerprint {ckpt['layout']['fingerprint']} "
+                            f"(data: {layout.name!r} {layout.fingerprint})")
+        saved_trials = (ckpt.get("training") or {}).get("train_trials")
+        if saved_trials is not None and list(saved_trials) != list(split.train_trials):
+            problems.append("another train/validation split (other data or --seed?)")
+        if problems:
+            raise CheckpointError(f"{last_path}: cannot resume: it holds " + "; ".join(problems))
+        model.load_state_dict(ckpt["state_dict"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        for group in optimizer.param_groups:  # an explicit --lr on resume wins
+            group["lr"] = cfg.lr
+        _restore_rng(ckpt["rng"], generator)
+        history = list(ckpt.get("history") or [])
+        start = int(ckpt["epoch"]) + 1
+        best_val = float(ckpt["best_val"]) if ckpt.get("best_val") is not None else math.inf
+        best_epoch = int(ckpt.get("best_epoch") or 0)
+        log(f"resuming {cfg.model} from {last_path} after epoch {start - 1} (best val {best_val:.6g} "
+            f"at epoch {best_epoch})")
+    elif cfg.resume:
+        log(f"--resume: no {last_path} yet, starting from scratch")
+    _write_csv(csv_path, history)  # the checkpoint's history is authoritative on resume
+    writer = _tensorboard(out, cfg.tensorboard)
+    if not len(val_set):
+        log("warning: the validation split is empty; best.pt follows the training loss")
+
+    from tqdm.auto import tqdm
+
+    n = len(train_set)
+    batches = math.ceil(n / cfg.batch)
+    epochs_run = 0
+    try:
+        for epoch in range(start, cfg.epochs + 1):
+            began = time.perf_counter()
+            model.train()
+            order = torch.randperm(n, generator=generator).to(device)
+            running = 0.0
+            bar = tqdm(range(batches), desc=f"epoch {epoch}/{cfg.epochs}", leave=False, disable=not cfg.progress,
+                       file=sys.stderr)
+            for b in bar:
+                index = order[b * cfg.batch:(b + 1) * cfg.batch]
+                loss = _loss(model, *train_set.batch(index))
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                value = float(loss.detach())
+                running += value * len(index)
+                bar.set_postfix(loss=f"{value:.4g}")
+            bar.close()
+            train_loss = running / n
+            val_loss, val_rmse = evaluate(model, val_set, cfg.batch) if len(val_set) else (train_loss, math.nan)
+            row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "val_rmse_rad": val_rmse,
+                   "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - began, 3)}
+            history.append(row)
+            improved = val_loss < best_val
+            if improved:
+                best_val, best_epoch = val_loss, epoch
+            progress = dict(epoch=epoch, best_val=best_val, best_epoch=best_epoch, history=history)
+            if improved:
+                write_checkpoint(best_path, make_checkpoint(model, layout, settings, **progress))
+            write_checkpoint(last_path, make_checkpoint(model, layout, settings, optimizer=optimizer.state_dict(),
+                                                        rng=_rng_state(generator), **progress))
+            with open(csv_path, "a", newline="") as handle:
+                csv.DictWriter(handle, fieldnames=CSV_FIELDS).writerow(row)
+            if writer is not None:
+                for key in ("train_loss", "val_loss", "val_rmse_rad"):
+                    writer.add_scalar(key, row[key], epoch)
+                writer.flush()
+            epochs_run += 1
+            if cfg.progress:
+                log(f"epoch {epoch}/{cfg.epochs}: train {train_loss:.6g} val {val_loss:.6g} "
+                    f"(rmse {val_rmse:.4g} rad){' *' if improved else ''} [{row['seconds']:.1f} s]")
+    finally:
+        if writer is not None:
+            writer.close()
+    return {"model": cfg.model, "use_labels": cfg.use_labels, "layout": layout_info(layout),
+            "parameters": model.num_parameters(), "device": str(device), "epochs_run": epochs_run,
+            "last_epoch": start - 1 + epochs_run, "best_val": best_val, "best_epoch": best_epoch,
+            "train_samples": len(split.train), "validation_samples": len(split.validation),
+            "best": str(best_path), "last": str(last_path), "metrics": str(csv_path)}

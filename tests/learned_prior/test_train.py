@@ -1,0 +1,152 @@
+"""Training: a tiny run writes metrics.csv, best.pt and last.pt; resume continues exactly.
+
+Synthetic trials (a joint ramp with touch that follows it), shrunken models, short trials."""
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from plant.skin_layout import SkinLayout, Taxel, load_layout
+from learned_prior.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
+from learned_prior.demos import Header, Trial, trial_id, write_demos
+from learned_prior.preprocess import PreprocessConfig, build_split
+from learned_prior.train import TrainConfig, train
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """One intra-op thread: on a shared 2-core machine two threads spin against the other
+    engineers' processes and small ops get 10-30x slower."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+SMALL = {"gcn": (4, 8), "fc": (16,)}
+LABELS = {"sponge": [1.0, 0, 0, 1, 1, 0], "purse": [0.0, 1, 1, 0, 1, 0]}
+
+
+def synthetic_trial(obj, k, n_taxels, T=120, seed=0):
+    rng = np.random.default_rng(seed)
+    ramp = np.clip((np.arange(T) - 10) / (T - 30), 0, 1)
+    q = 0.1 + ramp[:, None] * rng.uniform(0.3, 1.0, 16)[None] * (1.2 if obj == "purse" else 1.0)
+    tactile = np.zeros((T, n_taxels, 3))
+    touched = rng.choice(n_taxels, size=max(1, n_taxels // 8), replace=False)
+    tactile[:, touched, 2] = np.clip(ramp - 0.5, 0, None)[:, None] * rng.uniform(0.5, 2.0, len(touched))
+    tactile[:, touched, 0] = 0.1 * tactile[:, touched, 2]
+    return Trial(trial_id(obj, k), np.arange(T) * 0.01, q, q, tactile.astype(np.float32), np.array(LABELS[obj]),
+                 np.tile([1.0, 0, 0, 0, 0, 0, 0], (T, 1)), np.zeros((T, 5)), {"object": obj, "success": True})
+
+
+def trials(n_taxels, count=4):
+    return [synthetic_trial(("sponge", "purse")[i % 2], i // 2, n_taxels, seed=i) for i in range(count)]
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return load_layout("paper-384")
+
+
+@pytest.fixture(scope="module")
+def split(layout):
+    return build_split(trials(layout.num_taxels), PreprocessConfig(steps=40))
+
+
+def _rows(path):
+    with open(path) as handle:
+        return list(csv.DictReader(handle))
+
+
+def _config(out, **kw):
+    base = dict(model="gcn-compact", out=str(out), epochs=2, lr=1e-3, batch=16, progress=False, device="cpu",
+                model_overrides=dict(SMALL), preprocess=PreprocessConfig(steps=40))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_tiny_run_writes_csv_best_and_last_and_resume_continues_exactly(tmp_path, split, layout):
+    straight = train(_config(tmp_path / "straight", epochs=3), split, layout, log=lambda *a: None)
+    assert straight["epochs_run"] == 3
+
+    out = tmp_path / "run"
+    first = train(_config(out, epochs=2), split, layout, log=lambda *a: None)
+    assert first["epochs_run"] == 2 and first["train_samples"] == 3 * 30 and first["validation_samples"] == 30
+    rows = _rows(out / "metrics.csv")
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert set(rows[0]) == {"epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds"}
+    assert (out / "best.pt").is_file() and (out / "last.pt").is_file()
+    best = read_checkpoint(out / "best.pt")
+    assert best["epoch"] == best["best_epoch"] == first["best_epoch"]
+    assert best["optimizer"] is None and read_checkpoint(out / "last.pt")["optimizer"] is not None
+    assert best["training"]["lr"] == 1e-3 and best["training"]["train_trials"] == list(split.train_trials)
+
+    resumed = train(_config(out, epochs=3, resume=True), split, layout, log=lambda *a: None)
+    assert resumed["epochs_run"] == 1 and resumed["last_epoch"] == 3
+    rows = _rows(out / "metrics.csv")
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
+    a, b = read_checkpoint(tmp_path / "straight" / "last.pt"), read_checkpoint(out / "last.pt")
+    for key, value in a["state_dict"].items():  # the same weights as the uninterrupted run
+        torch.testing.assert_close(b["state_dict"][key], value, atol=1e-6, rtol=1e-5)
+    straight_rows = _rows(tmp_path / "straight" / "metrics.csv")
+    assert float(rows[2]["val_loss"]) == pytest.approx(float(straight_rows[2]["val_loss"]), rel=1e-5)
+    # nothing left to do
+    assert train(_config(out, epochs=3, resume=True), split, layout, log=lambda *a: None)["epochs_run"] == 0
+
+
+def test_loss_falls_with_a_larger_learning_rate_and_normalisation_comes_from_training(tmp_path, split, layout):
+    out = tmp_path / "fit"
+    train(_config(out, epochs=6, lr=1e-2), split, layout, log=lambda *a: None)
+    rows = _rows(out / "metrics.csv")
+    assert float(rows[-1]["train_loss"]) < 0.7 * float(rows[0]["train_loss"])
+    model, _ = load_checkpoint(out / "best.pt", layout)
+    train_joints = torch.as_tensor(split.train.joints, dtype=torch.float32)
+    torch.testing.assert_close(model.joints_mean, train_joints.mean(0), atol=1e-5, rtol=1e-5)
+
+
+def test_no_labels_and_resume_mismatch(tmp_path, split, layout):
+    out = tmp_path / "blind"
+    train(_config(out, epochs=1, use_labels=False), split, layout, log=lambda *a: None)
+    ckpt = read_checkpoint(out / "best.pt")
+    assert ckpt["use_labels"] is False and ckpt["model"]["use_labels"] is False
+    with pytest.raises(CheckpointError, match=r"use_labels False \(requested True\)"):
+        train(_config(out, epochs=2, resume=True), split, layout, log=lambda *a: None)
+    with pytest.raises(CheckpointError, match=r"model 'gcn-compact' \(requested 'model-iv'\)"):
+        train(_config(out, epochs=2, resume=True, use_labels=False, model="model-iv"), split, layout,
+              log=lambda *a: None)
+
+
+def subset_layout(base, patches, name):
+    keep = [t for t in base.taxels if t.patch in patches]
+    return SkinLayout(name=name, taxels=[Taxel(i, t.body, t.position, t.normal, t.tangent, t.patch, t.finger,
+                                               t.segment) for i, t in enumerate(keep)])
+
+
+def test_cli_train_resume_and_analyze_features_on_a_users_layout(tmp_path, layout, capsys):
+    from hybrid_ctrl.cli import main
+
+    mine = subset_layout(layout, {"index_DP", "index_MP", "thumb_DP", "thumb_PP1", "palm_0", "palm_3"}, "my-kit")
+    data = write_demos(tmp_path / "demos.h5", Header.from_layout(mine), trials(mine.num_taxels, 4))
+    out = tmp_path / "run"
+    common = ["--model", "gcn-compact", "--data", str(data), "--out", str(out), "--lr", "1e-3", "--batch", "200",
+              "--no-progress", "--device", "cpu"]
+    assert main(["train", *common, "--epochs", "1"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["layout"]["name"] == "my-kit" and summary["epochs_run"] == 1
+    assert main(["train", *common, "--epochs", "2", "--resume"]) == 0
+    capsys.readouterr()
+    assert [int(r["epoch"]) for r in _rows(out / "metrics.csv")] == [1, 2]
+
+    features = tmp_path / "features"
+    assert main(["analyze-features", "--checkpoint", str(out / "best.pt"), "--data", str(data),
+                 "--out", str(features), "--trials", "all"]) == 0
+    brief = json.loads(capsys.readouterr().out)
+    assert brief["trials"] == 4 and brief["samples"] == 4 * 45 and brief["filters"] == 112
+    result = json.loads((features / "pca.json").read_text())
+    assert len(result["nodes"]) == mine.num_taxels and {"pc1", "pc2", "finger", "segment"} <= set(result["nodes"][0])
+    assert (features / "pca.png").stat().st_size > 1000
+    assert 0 <= result["separation"]["finger"] <= 1
+
+    assert main(["train", *common, "--model", "model-v", "--epochs", "1"]) == 2
+    assert "no model named 'model-v'" in capsys.readouterr().err
