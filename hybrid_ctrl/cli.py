@@ -36,6 +36,8 @@ def info(layout_name: str = "paper-384", catalog: str | None = None) -> dict:
     skin = layout.summary()
     skin["available"] = available_layouts()
     cat = load_catalog(catalog)
+    from learned_prior.models import describe_models
+
     return {
         "hand": {"model": "allegro_hand_right (generated from the public figures)",
                  "joints": joint_table(), "num_joints": 16},
@@ -43,6 +45,7 @@ def info(layout_name: str = "paper-384", catalog: str | None = None) -> dict:
         "objects": {"train": cat.names("train"), "untrained": cat.names("untrained"),
                     "catalog": cat.source},
         "contact_models": list(CONTACT_MODELS),
+        "learned_prior": describe_models(layout),
     }
 
 

@@ -1,1 +1,1 @@
-"""Learned prior: the taxel graph, the paper's GCN models and the policy system (to come)."""
+"""Learned prior: demo datasets and preprocessing, the taxel graph, the paper's GCN models, training and the policy system."""
