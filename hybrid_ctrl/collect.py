@@ -116,7 +116,10 @@ def run_slot(scenario, obj: str, k: int, max_attempts: int, keep_failed: bool,
     last = None
     for attempt in range(max_attempts):
         draw = k + DRAW_STRIDE * attempt
-        summary = episode_fn(scenario, None, trial=draw, record=True)
+        try:
+            summary = episode_fn(scenario, None, trial=draw, record=True)
+        except RuntimeError:  # the simulation failed (e.g. diverged): a failed attempt
+            continue
         attrs = {key: (np.nan if summary.get(key) is None else summary[key]) for key in SUMMARY_ATTRS}
         attrs.update(object=obj, label_class=summary["label_class"], trial=k, attempt=attempt, draw=draw,
                      seed=scenario.randomization.seed, version=__version__, source="sim:" + scenario.controller,
@@ -124,7 +127,7 @@ def run_slot(scenario, obj: str, k: int, max_attempts: int, keep_failed: bool,
         last = (summary, attrs)
         if summary["success"]:
             return {"trial": trial_from_summary(trial_id(obj, k), summary, attrs), "episodes": attempt + 1}
-    trial = trial_from_summary(trial_id(obj, k), *last) if keep_failed else None
+    trial = trial_from_summary(trial_id(obj, k), *last) if keep_failed and last else None
     return {"trial": trial, "episodes": max_attempts, "failed": True}
 
 

@@ -18,11 +18,26 @@ TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_dis
 
 
 def _run_one(task) -> dict:
+    """One trial's results; a simulation that fails (e.g. diverges to NaN) is a failed trial
+    carrying its error, so one bad episode never loses the rest of an evaluation."""
     scenario, trial = task
     from hybrid_ctrl.episode import run_episode
+    from plant.objects import load_catalog
 
-    summary = run_episode(scenario, trial=trial)
+    try:
+        summary = run_episode(scenario, trial=trial)
+    except RuntimeError as error:
+        spec = load_catalog(scenario.station.catalog or None).get(scenario.station.object)
+        row = {k: None for k in TRIAL_KEYS}
+        row.update(object=spec.name, label_class=spec.label_class, trial=trial, success=False,
+                   off_desk=False, error=str(error).splitlines()[0][:300])
+        return row
     return {k: summary[k] for k in TRIAL_KEYS}
+
+
+def _mean(values):
+    values = [v for v in values if v is not None]
+    return sum(values) / len(values) if values else None
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
@@ -59,9 +74,9 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
             "trials": len(rows),
             "successes": sum(r["success"] for r in rows),
             "success_rate": sum(r["success"] for r in rows) / len(rows),
-            "peak_total_normal_force_mean": sum(r["peak_total_normal_force"] for r in rows) / len(rows),
-            "compression_peak_mm_mean": (sum(r["compression_peak_mm"] for r in rows) / len(rows)
-                                         if rows[0]["compression_peak_mm"] is not None else None),
+            "errors": sum(1 for r in rows if r.get("error")),
+            "peak_total_normal_force_mean": _mean(r["peak_total_normal_force"] for r in rows),
+            "compression_peak_mm_mean": _mean(r["compression_peak_mm"] for r in rows),
         }
     return {
         "controller": scenario.controller,
@@ -83,7 +98,9 @@ def format_table(report: Dict) -> str:
     lines = [f"{'object':24s} {'class':32s} {'success':>8s} {'peak F (N)':>11s} {'squeeze (mm)':>13s}"]
     for name, row in report["objects"].items():
         squeeze = f"{row['compression_peak_mm_mean']:.1f}" if row["compression_peak_mm_mean"] is not None else "-"
+        force = f"{row['peak_total_normal_force_mean']:.2f}" if row["peak_total_normal_force_mean"] is not None else "-"
+        errors = f"  ({row['errors']} failed to simulate)" if row["errors"] else ""
         lines.append(f"{name:24s} {row['label_class']:32s} {row['successes']:>3d}/{row['trials']:<4d} "
-                     f"{row['peak_total_normal_force_mean']:>11.2f} {squeeze:>13s}")
+                     f"{force:>11s} {squeeze:>13s}{errors}")
     lines.append(f"overall success rate: {report['success_rate']:.3f}")
     return "\n".join(lines)

@@ -37,7 +37,7 @@ class ScriptedGraspConfig:
     squeeze_soft: float = 0.0025  # m
     squeeze_heavy_extra: float = 0.0015  # m
     squeeze_slippery_extra: float = 0.001  # m
-    approach: float = 0.015  # m, extra opening before the pinch
+    approach: float = 0.03  # m, extra opening before the pinch
     palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
     power_pull: float = -0.003  # m, tips pull the object up onto the palm in the power grasp
     power_wrap: bool = False  # end with index, middle and ring wrapped alike around the object

@@ -52,7 +52,7 @@ class StationConfig:
     contact_model: str = "hydroelastic_with_fallback"
     time_step: float = 0.005
     hand_height: float = 0.13  # m, hand root above the desk top
-    object_position: List[float] = field(default_factory=lambda: [0.095, 0.0])  # x, y on the desk
+    object_position: List[float] = field(default_factory=lambda: [0.10, 0.0])  # x, y on the desk
     object_yaw: float = 0.0  # deg
     desk_friction: float = 0.5
     object_resolution_hint: float = 0.01  # m, hydroelastic mesh of the object

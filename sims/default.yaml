@@ -6,7 +6,7 @@ station:
   contact_model: hydroelastic_with_fallback
   time_step: 0.005
   hand_height: 0.13
-  object_position: [0.095, 0.0]
+  object_position: [0.10, 0.0]
   skin: {rate: 100.0}
 randomization: {enabled: true, position_range: 0.01, cylinder_yaw_range: 10.0, yaw_range: 30.0, seed: 0}
 controller: scripted
