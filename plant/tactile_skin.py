@@ -41,17 +41,21 @@ class SkinConfig:
 
 
 def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: np.ndarray,
-                       sigma: float, cutoff: float) -> Tuple[np.ndarray, np.ndarray]:
-    """Split forces (M,3) at points (M,3) over taxels (K,3) of one body.
+                       sigma: float, cutoff: float, point_body: np.ndarray | None = None,
+                       taxel_body: np.ndarray | None = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Split forces (M,3) at points (M,3) over taxels (K,3), all in body frames.
 
-    Returns (taxel forces (K,3), unsensed force (3,)), all in the body frame.
+    With ``point_body`` (M,) and ``taxel_body`` (K,) a contact only reaches taxels of its own
+    body. Returns (taxel forces (K,3), mask (M,) of the contacts no taxel sensed).
     """
     d2 = ((points[:, None, :] - taxel_positions[None, :, :]) ** 2).sum(-1)  # (M, K)
-    w = np.exp(-d2 / (2 * sigma * sigma)) * (d2 < cutoff * cutoff)
+    near = d2 < cutoff * cutoff
+    if point_body is not None:
+        near &= point_body[:, None] == taxel_body[None, :]
+    w = np.exp(-d2 / (2 * sigma * sigma)) * near
     total = w.sum(1, keepdims=True)
-    sensed = total[:, 0] > 0
     w = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
-    return w.T @ forces, forces[~sensed].sum(0)
+    return w.T @ forces, total[:, 0] <= 0
 
 
 def to_taxel_frames(taxel_forces_B: np.ndarray, frames: np.ndarray) -> np.ndarray:
@@ -89,6 +93,9 @@ class TactileSkin(LeafSystem):
             self._body_taxels[index] = np.flatnonzero(layout.bodies == name)
             self._body_order.append(index)
         self._body_slot = {b: i for i, b in enumerate(self._body_order)}
+        self._taxel_slot = np.empty(layout.num_taxels, dtype=int)
+        for b, taxels in self._body_taxels.items():
+            self._taxel_slot[taxels] = self._body_slot[b]
         self._body_of_geometry = {
             geometry: index for index in self._body_order
             for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
@@ -111,16 +118,18 @@ class TactileSkin(LeafSystem):
         return self._layout
 
     # ------------------------------------------------------------------ contact gathering
-    def _gather(self, results: ContactResults, poses) -> Dict[int, List[Tuple[np.ndarray, np.ndarray]]]:
-        """World-frame (points (M,3), forces-on-body (M,3)) per skinned body."""
-        gathered: Dict[int, List[Tuple[np.ndarray, np.ndarray]]] = {}
+    def _gather(self, results: ContactResults):
+        """Contacts on skinned bodies: world points (M,3), forces on the body (M,3), body slot (M,)."""
+        points, forces, slots = [], [], []
+        slot_of = self._body_slot
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            p = np.asarray(info.contact_point()).reshape(1, 3)
-            f_B = np.asarray(info.contact_force()).reshape(1, 3)  # on body B
+            f_B = np.asarray(info.contact_force())  # on body B
             for body, f in ((int(info.bodyA_index()), -f_B), (int(info.bodyB_index()), f_B)):
-                if body in self._body_taxels:
-                    gathered.setdefault(body, []).append((p, f))
+                if body in slot_of:
+                    points.append(np.asarray(info.contact_point()).reshape(1, 3))
+                    forces.append(f.reshape(1, 3))
+                    slots.append(np.array([slot_of[body]]))
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
@@ -131,37 +140,46 @@ class TactileSkin(LeafSystem):
             centroids, weights = _face_centroids_and_weights(surface)
             if weights.sum() <= 0:
                 continue
-            share = weights / weights.sum()
+            share = (weights / weights.sum())[:, None]
             f_A = np.asarray(info.F_Ac_W().translational())
             for body, f in ((body_A, f_A), (body_B, -f_A)):
                 if body is not None:
-                    gathered.setdefault(body, []).append((centroids, share[:, None] * f[None, :]))
-        return gathered
+                    points.append(centroids)
+                    forces.append(share * f)
+                    slots.append(np.full(len(centroids), slot_of[body]))
+        if not points:
+            return None
+        return np.vstack(points), np.vstack(forces), np.concatenate(slots)
 
     # ------------------------------------------------------------------ events
     def compute(self, results: ContactResults, poses) -> Tuple[np.ndarray, np.ndarray]:
         """(tactile readings (N,3), unsensed forces (bodies,3) in the world frame)."""
         readings = np.zeros((self._layout.num_taxels, 3))
         unsensed = np.zeros((len(self._body_order), 3))
-        for body, items in self._gather(results, poses).items():
-            X_WB = poses[body]
-            R_BW = X_WB.rotation().inverse()
-            p_WB = X_WB.translation()
-            points_W = np.vstack([p for p, _ in items])
-            forces_W = np.vstack([f for _, f in items])
-            points_B = (R_BW.matrix() @ (points_W - p_WB).T).T
-            forces_B = (R_BW.matrix() @ forces_W.T).T
-            idx = self._body_taxels[body]
-            f_taxels, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[idx],
-                                                self._config.sigma, self._config.cutoff)
-            readings[idx] = to_taxel_frames(f_taxels, self._frames[idx])
-            unsensed[self._body_slot[body]] = X_WB.rotation().matrix() @ lost
+        gathered = self._gather(results)
+        if gathered is None:
+            return readings, unsensed
+        points_W, forces_W, slot = gathered
+        present = np.unique(slot)
+        R_WB = np.zeros((len(self._body_order), 3, 3))
+        p_WB = np.zeros((len(self._body_order), 3))
+        for k in present:
+            X = poses[self._body_order[k]]
+            R_WB[k], p_WB[k] = X.rotation().matrix(), X.translation()
+        R = R_WB[slot]  # (M,3,3); body-frame vector = R^T (world vector)
+        points_B = np.einsum("mji,mj->mi", R, points_W - p_WB[slot])
+        forces_B = np.einsum("mji,mj->mi", R, forces_W)
+        taxels = np.flatnonzero(np.isin(self._taxel_slot, present))  # only the touched bodies' taxels
+        taxel_forces, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[taxels],
+                                                self._config.sigma, self._config.cutoff, slot,
+                                                self._taxel_slot[taxels])
+        readings[taxels] = to_taxel_frames(taxel_forces, self._frames[taxels])
+        if lost.any():
+            np.add.at(unsensed, slot[lost], forces_W[lost])
         return readings, unsensed
 
     def _update(self, context, discrete_state):
-        results = self._contacts.Eval(context)
-        poses = self._poses.Eval(context)
-        readings, unsensed = self.compute(results, poses)
+        readings, unsensed = self.compute(self._contacts.Eval(context), self._poses.Eval(context))
         values = readings.reshape(-1)
         c = self._config
         if c.noise_std > 0 or c.bias_std > 0 or c.saturation > 0:

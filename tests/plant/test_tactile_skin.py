@@ -117,6 +117,11 @@ def test_spread_conserves_force_and_reports_unsensed_contacts():
     taxels = np.array([[0.0, 0, 0], [0.0047, 0, 0], [0.0094, 0, 0]])
     points = np.array([[0.002, 0, 0], [0.05, 0, 0]])
     forces = np.array([[0.1, 0.2, -1.0], [0, 0, -0.5]])
-    per_taxel, unsensed = spread_over_taxels(points, forces, taxels, sigma=0.003, cutoff=0.0075)
+    per_taxel, lost = spread_over_taxels(points, forces, taxels, sigma=0.003, cutoff=0.0075)
     np.testing.assert_allclose(per_taxel.sum(0), forces[0])
-    np.testing.assert_allclose(unsensed, forces[1])
+    assert lost.tolist() == [False, True]
+    # a contact reaches only the taxels of its own body
+    per_taxel, lost = spread_over_taxels(points[:1], forces[:1], taxels, 0.003, 0.0075,
+                                         np.array([1]), np.array([0, 1, 1]))
+    assert per_taxel[0].tolist() == [0, 0, 0] and not lost[0]
+    np.testing.assert_allclose(per_taxel.sum(0), forces[0])
