@@ -52,7 +52,6 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     station = build_sim_station(st, meshcat=meshcat)
     spec = station.object_spec
     x, y, yaw = scenario.randomization.sample(spec, st.object_position, st.object_yaw, trial)
-    p_WO = np.array([x, y, spec.half_height])
 
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)

@@ -36,6 +36,7 @@ class ScriptedGraspConfig:
     squeeze_hard: float = 0.005  # m
     squeeze_soft: float = 0.0025  # m
     squeeze_heavy_extra: float = 0.0015  # m
+    squeeze_soft_heavy_extra: float = 0.005  # m, a heavy soft object gives way: squeeze deeper
     squeeze_slippery_extra: float = 0.001  # m
     approach: float = 0.03  # m, extra opening before the pinch
     palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
@@ -69,8 +70,8 @@ THUMB_TIP = "link_15_tip"
 def grip_plan(spec: ObjectSpec, c: ScriptedGraspConfig) -> GripPlan:
     """Fingers and squeeze from the property labels (heavy/soft/slippery)."""
     light, heavy, hard, soft, grippy, slippery = (bool(v) for v in spec.labels)
-    squeeze = (c.squeeze_soft if soft else c.squeeze_hard) + heavy * c.squeeze_heavy_extra \
-        + slippery * c.squeeze_slippery_extra
+    squeeze = (c.squeeze_soft if soft else c.squeeze_hard) + slippery * c.squeeze_slippery_extra \
+        + heavy * (c.squeeze_soft_heavy_extra if soft else c.squeeze_heavy_extra)
     half_length = _footprint_half_lengths(spec)[1]
     reach = max(0.0, half_length - 0.008)
     ys = {"index": float(np.clip(c.index_y, -reach, reach)), "middle": float(np.clip(c.middle_y, -reach, reach))}

@@ -8,21 +8,6 @@ from learned_prior.demos import LABEL_NAMES
 from learned_prior.models import build_model
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two threads spin against the other
-    engineers' processes and small ops get 10-30x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def layout():
-    return load_layout("paper-384")
-
-
 @pytest.fixture
 def saved(tmp_path, layout):
     torch.manual_seed(0)

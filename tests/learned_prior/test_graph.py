@@ -9,14 +9,6 @@ from plant.skin_layout import SkinLayout, Taxel, load_layout
 from learned_prior.graph import EDGE_KINDS, build_graph, normalized_adjacency, straight_posture_poses
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two threads spin against the other
-    engineers' processes and small ops get 10-30x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 LAYOUTS = ("paper-384", "xela-368")
 

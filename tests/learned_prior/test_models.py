@@ -12,21 +12,6 @@ from learned_prior.models import (MODELS, DenseGCNConv, build_from_config, build
                                   describe_models, model_config)
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two threads spin against the other
-    engineers' processes and small ops get 10-30x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def layout():
-    return load_layout("paper-384")
-
-
 @pytest.fixture(scope="module")
 def graph(layout):
     return build_graph(layout)

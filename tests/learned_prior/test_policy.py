@@ -12,19 +12,6 @@ from learned_prior.models import build_model
 from learned_prior.policy import STATUS_HELD, STATUS_HOLDS, STATUS_UPDATES, GcnPolicy
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def layout():
-    return load_layout("paper-384")
-
-
 @pytest.fixture(scope="module")
 def model(layout):
     torch.manual_seed(0)

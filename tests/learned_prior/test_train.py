@@ -8,21 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from plant.skin_layout import SkinLayout, Taxel, load_layout
+from plant.skin_layout import SkinLayout, Taxel
 from learned_prior.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from learned_prior.demos import Header, Trial, trial_id, write_demos
 from learned_prior.preprocess import PreprocessConfig, build_split
 from learned_prior.train import TrainConfig, train
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two threads spin against the other
-    engineers' processes and small ops get 10-30x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 SMALL = {"gcn": (4, 8), "fc": (16,)}
 LABELS = {"sponge": [1.0, 0, 0, 1, 1, 0], "purse": [0.0, 1, 1, 0, 1, 0]}
@@ -42,11 +34,6 @@ def synthetic_trial(obj, k, n_taxels, T=120, seed=0):
 
 def trials(n_taxels, count=4):
     return [synthetic_trial(("sponge", "purse")[i % 2], i // 2, n_taxels, seed=i) for i in range(count)]
-
-
-@pytest.fixture(scope="module")
-def layout():
-    return load_layout("paper-384")
 
 
 @pytest.fixture(scope="module")
