@@ -26,6 +26,19 @@ from plant.station import build_sim_station
 FINGER_FORCE_ORDER = ("index", "middle", "ring", "thumb", "palm")
 
 
+def write_outputs(summary: dict, out_dir: Optional[Path | str], meshcat=None) -> None:
+    """Write ``summary.json`` (and ``recording.html`` from ``meshcat``) into ``out_dir``."""
+    if out_dir is None:
+        return
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if meshcat is not None:
+        from plant.meshcat_skin import save_recording
+        save_recording(meshcat, out / "recording.html")
+        summary["recording"] = str(out / "recording.html")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+
+
 def _quat_tilt_deg(q_wxyz: np.ndarray) -> float:
     """Angle between the object's body z axis and the world z axis (deg)."""
     w, x, y, z = q_wxyz / np.linalg.norm(q_wxyz)
@@ -112,14 +125,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
                          log("safety.status") if handles.safety is not None else None),
         "scenario": asdict(scenario),
     }
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        if meshcat is not None and scenario.recording:
-            from plant.meshcat_skin import save_recording
-            save_recording(meshcat, out / "recording.html")
-            summary["recording"] = str(out / "recording.html")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_outputs(summary, out_dir, meshcat if scenario.recording else None)
     if record:
         fingers = station.layout.fingers
         summary["trajectory"] = {

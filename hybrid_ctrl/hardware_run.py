@@ -12,7 +12,6 @@ The scripted demonstrator plans from the configured object pose (``station.objec
 ``station.object_yaw``), without the randomisation: the emulator puts its object there.
 """
 
-import json
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -24,6 +23,7 @@ from pydrake.systems.framework import DiagramBuilder
 from hybrid_ctrl import __version__
 from hybrid_ctrl.diagram import (add_controller, add_logs, hardware_layout, nominal_object_pose,
                                  safety_summary, scenario_object)
+from hybrid_ctrl.episode import write_outputs
 from hybrid_ctrl.scenario import Scenario
 
 
@@ -105,14 +105,7 @@ def run_hardware_episode(scenario: Scenario, out_dir: Optional[Path | str] = Non
                          log("safety.status") if handles.safety is not None else None),
         "scenario": asdict(scenario),
     }
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        if meshcat is not None and scenario.recording:
-            from plant.meshcat_skin import save_recording
-            save_recording(meshcat, out / "recording.html")
-            summary["recording"] = str(out / "recording.html")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_outputs(summary, out_dir, meshcat if scenario.recording else None)
     return summary
 
 

@@ -134,18 +134,10 @@ def add_parser(subparsers):
 
 
 def main(argv=None) -> int:
-    import argparse
+    """``python -m hybrid_ctrl.commands.emulate_hardware ARGS`` = ``hybrid-ctrl emulate-hardware ARGS``."""
+    from hybrid_ctrl.cli import main as cli_main
 
-    from plant.config import ConfigError
-
-    parser = argparse.ArgumentParser(prog="emulate-hardware")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["emulate-hardware"] + list(sys.argv[1:] if argv is None else argv))
-    try:
-        return int(args.func(args) or 0)
-    except ConfigError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli_main(["emulate-hardware", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":
