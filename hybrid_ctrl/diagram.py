@@ -16,9 +16,13 @@ process (controller + hardware station <-> LCM <-> emulator), with the same cont
 The labels the filter gets: the object's (from the catalog), or
 ``scenario.safety.labels_override`` (the wrong-label test); with an override the filter uses
 that label row of the limits table alone, without the object's per-name overrides (it is told
-about a different object).
+about a different object). The labels the controller plans with: the object's, or
+``scenario.controller_labels_override`` (:func:`planning_spec`): the scripted demonstrator then
+squeezes as it would for an object with those labels. The two overrides are independent, so
+the paper's wrong-label test is "controller told wrong labels, filter told the true ones".
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -59,6 +63,15 @@ def controller_labels(scenario: Scenario, spec: ObjectSpec, source: str = "<scen
     return np.asarray(spec.labels, dtype=float), spec.name
 
 
+def planning_spec(scenario: Scenario, spec: ObjectSpec, source: str = "<scenario>") -> ObjectSpec:
+    """The object as the controller is told about it: ``spec`` with
+    ``scenario.controller_labels_override`` as its labels when that is set (same geometry)."""
+    override = scenario.controller_labels_override
+    if not override:
+        return spec
+    return dataclasses.replace(spec, labels=labels_from_names(override, source, "controller_labels_override"))
+
+
 def load_safety_limits(scenario: Scenario):
     from safety_qp.limits import load_limits
 
@@ -84,14 +97,15 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
     """Add the controller half for ``scenario`` to ``builder`` and drive ``station_diagram``.
 
     ``station_diagram``: the station as a system already in ``builder`` (sim or hardware);
-    ``spec``: the object; ``object_pose_xy_yaw``: (x, y, yaw deg) the scripted demonstrator
+    ``spec``: the object (the demonstrator plans with :func:`planning_spec`'s labels); ``object_pose_xy_yaw``: (x, y, yaw deg) the scripted demonstrator
     plans for; ``layout``: the station's skin layout. Systems added (by name): ``controller``,
     ``labels``, and with ``scenario.safety.enabled`` ``safety_filter`` (plus
     ``safety_visualizer`` when ``meshcat`` is given)."""
     _check_station(station_diagram, layout)
     x, y, yaw = (float(v) for v in object_pose_xy_yaw)
     p_WO = np.array([x, y, spec.half_height])
-    times, knots, ik_ok = scripted_keyframes(spec, p_WO, scenario.station.hand_height, yaw, scenario.scripted)
+    times, knots, ik_ok = scripted_keyframes(planning_spec(scenario, spec), p_WO, scenario.station.hand_height,
+                                             yaw, scenario.scripted)
     controller = builder.AddNamedSystem("controller", JointTrajectorySource(times, knots, scenario.control_period))
     label_values, limits_object = controller_labels(scenario, spec)
     labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
@@ -156,6 +170,7 @@ def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHand
     out = {
         "safety_enabled": bool(scenario.safety.enabled),
         "safety_labels": [n for n, v in zip(LABEL_NAMES, handles.label_values) if v],
+        "controller_labels": planning_spec(scenario, spec).label_names,
         "safety_limits_row": key,
         "safety_limits_class_index": ALL_KEYS.index(key),
         "safety_total_limit": float(row.total_max),
@@ -240,5 +255,5 @@ def build_hardware_loopback(scenario: Scenario, lcm=None, extra=None) -> Hardwar
     return HardwareLoopback(diagram, hardware, emu, hw_sys, emu_sys, handles, pose)
 
 
-__all__ = ["ControllerHandles", "add_controller", "controller_labels", "add_logs", "safety_summary",
+__all__ = ["ControllerHandles", "add_controller", "controller_labels", "planning_spec", "add_logs", "safety_summary",
            "build_hardware_loopback", "HardwareLoopback", "nominal_object_pose", "STATION_PORTS"]

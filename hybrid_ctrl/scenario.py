@@ -11,6 +11,8 @@ A scenario file names only what differs from the defaults, for example::
 Unknown keys, wrong types and unknown names are errors naming the file, key and value.
 
 ``safety`` (:class:`SafetyConfig`) puts the OSQP filter between the controller and the station;
+``controller_labels_override`` gives the controller (the scripted demonstrator's grip plan) other
+labels than the object's, as ``safety.labels_override`` does for the filter (the wrong-label test);
 ``station_type: hardware`` drives the hand over LCM (``hardware``: channels, rates, watchdog,
 see :class:`plant.hardware_station.HardwareConfig`) instead of the sim station; ``emulator``
 is read by ``hybrid-ctrl emulate-hardware`` only. Paths (``safety.limits``, like
@@ -91,6 +93,10 @@ class Scenario:
     recording: bool = True  # write recording.html
     output_dir: str = "runs/latest"
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    # label names the controller plans with instead of the object's, one of each pair (e.g.
+    # [heavy, hard, slippery]: the demonstrator squeezes as for a heavy, hard, slippery object);
+    # empty: the object's labels. The filter's labels are safety.labels_override.
+    controller_labels_override: List[str] = field(default_factory=list)
     station_type: str = "sim"  # "sim": physics; "hardware": LCM ports of the real hand (or the emulator)
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)  # read by `hybrid-ctrl emulate-hardware`
@@ -123,6 +129,8 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if len(st.object_position) != 2:
         raise ConfigError(source, "station.object_position", f"expected [x, y], got {st.object_position!r}")
     _validate_safety(scenario.safety, source)
+    if scenario.controller_labels_override:
+        labels_from_names(scenario.controller_labels_override, source, "controller_labels_override")
     _validate_hardware(scenario, source)
     return scenario
 

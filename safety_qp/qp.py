@@ -43,10 +43,13 @@ and OSQP's relative tolerance stays small in absolute terms.
 
 Sparsity is fixed: the gains enter ``A`` at precomputed positions of its CSC data array, and
 each tick is one ``update(q, l, u, Ax)`` (``Ax`` only when the gains changed) and a
-warm-started ``solve``. Tolerances: ``eps_abs = eps_rel = 1e-5`` with ``force_margin`` (1 mN)
+warm-started ``solve``, made on OSQP's compiled solver object directly where the installed
+``osqp`` exposes it (its Python wrapper's per-call checks and result namespace cost ~30 us a
+tick; the public methods are the fallback). Tolerances: ``eps_abs = eps_rel = 1e-5`` with ``force_margin`` (1 mN)
 and the post-check below, so limits hold exactly while ADMM stops early; ``rho`` is reset to
-its initial 0.02 every tick (rho adapted to one tick's problem doubled the next one's
-iterations), checks every 5 iterations, polishing on. A result is accepted only
+its initial 0.02 before a tick whenever the last solve adapted it (rho adapted to one tick's
+problem doubled the next one's iterations; a reset refactors the KKT matrix, so it is skipped
+when rho is unchanged), checks every 5 iterations, polishing on. A result is accepted only
 if OSQP reports it solved, it is finite and, after clipping to the joint and rate box, its
 predicted forces are within the (unmargined) bounds; otherwise the last command is held
 (``ok`` False) and OSQP restarts from that hold.
@@ -71,6 +74,7 @@ STATUS_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 STATUS_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 _ACCEPTED = (STATUS_SOLVED, STATUS_SOLVED_INACCURATE)
 _BIG = 1e6  # N; limits above this count as none
+_INF = 1e30  # OSQP_INFTY: "no bound" in l and u (what osqp.OSQP.update clips +-inf to)
 
 
 @dataclass
@@ -154,6 +158,10 @@ class SafetyQp:
         options.update(s.osqp_options)
         self._solver.setup(self._P, self._q, self._A, self._l, self._u, **options)
         self._rho0 = float(options["rho"])
+        self._rho_dirty = False  # the last solve adapted rho away from rho0
+        ext = getattr(self._solver, "_solver", None)  # the compiled solver behind osqp.OSQP
+        needed = ("update_data_vec", "update_data_mat", "update_rho", "solve", "warm_start")
+        self._ext = ext if ext is not None and all(hasattr(ext, a) for a in needed) else None
         self._last_x: Optional[np.ndarray] = None
 
     # ------------------------------------------------------------------ structure
@@ -213,12 +221,12 @@ class SafetyQp:
         self._gain_joint = g[gained]
         self._last_gain = np.full(NJ, np.nan)
         # constant parts
-        self._l = np.full(m, -np.inf)
-        self._u = np.full(m, np.inf)
+        self._l = np.full(m, -_INF)
+        self._u = np.full(m, _INF)
         self._l[self._slices["rate"]] = -s.rate_limit
         self._u[self._slices["rate"]] = s.rate_limit
         self._l[self._slices["slack"]] = 0.0
-        self._u[self._slices["slack"]] = np.inf if s.min_grip_soft else 0.0
+        self._u[self._slices["slack"]] = _INF if s.min_grip_soft else 0.0
         self._q = np.zeros(n)
         self._q.reshape(H, NV)[:, NJ] = s.slack_linear_weight
         self._reach = np.arange(1, H + 1)[:, None] * s.rate_limit  # (H, 1)
@@ -310,28 +318,50 @@ class SafetyQp:
         box_l[0] = np.maximum(lo, -s.rate_limit)
         box_u[0] = np.minimum(hi, s.rate_limit)
         contact = (gain != 0.0).any(axis=1)
-        l[sl["finger"]] = np.tile(np.where(contact, -c, -np.inf), H)
+        l[sl["finger"]] = np.tile(np.where(contact, -c, -_INF), H)
         u[sl["finger"]] = (U - s.force_margin - c).ravel()
         u[sl["total"]] = T - (s.force_margin + capped.palm + c.sum())
-        l[sl["grip"]] = -np.inf if need is None else need + s.force_margin
-        solver = self._solver
+        l[sl["grip"]] = -_INF if need is None else need + s.force_margin
         gj = gain.reshape(NJ)
-        if np.array_equal(gj, self._last_gain):  # same gains (e.g. no contact): keep the factorisation
-            solver.update(q=self._q, l=l, u=u)
-        else:
+        new_gain = not (gj == self._last_gain).all()  # same gains (e.g. no contact): keep the factorisation
+        if new_gain:
             self._Ax[self._gain_pos] = gj[self._gain_joint]
-            solver.update(q=self._q, l=l, u=u, Ax=self._Ax)
             self._last_gain = gj.copy()
-        if s.reset_rho:  # rho adapted to an earlier tick's problem slows this one down
-            solver.update_settings(rho=self._rho0)
+        warm = None
         if s.shift_warm_start and H > 1 and self._last_x is not None:
             last = self._last_x.reshape(H, NV)
             shifted = np.concatenate((last[1:], last[-1:]))
             shifted[:, :NJ] -= last[0, :NJ]  # relative to the new q_prev (the last command)
-            solver.warm_start(x=shifted.ravel())
-        result = solver.solve(raise_error=False)
-        status = int(result.info.status_val)
-        x = result.x
+            warm = shifted.ravel()
+        # rho adapted to an earlier tick's problem slows this one down: back to rho0 (a KKT
+        # refactorisation, so only when the last solve changed it)
+        reset = s.reset_rho and self._rho_dirty
+        ext = self._ext
+        if ext is not None:
+            ext.update_data_vec(q=self._q, l=l, u=u)
+            if new_gain:
+                ext.update_data_mat(P_x=None, P_i=None, A_x=self._Ax, A_i=None)
+            if reset:
+                ext.update_rho(self._rho0)
+            if warm is not None:
+                ext.warm_start(warm, None)
+            ext.solve()
+            info, solution = ext.info, ext.solution
+            x, y = solution.x, solution.y
+        else:
+            solver = self._solver
+            if new_gain:
+                solver.update(q=self._q, l=l, u=u, Ax=self._Ax)
+            else:
+                solver.update(q=self._q, l=l, u=u)
+            if reset:
+                solver.update_settings(rho=self._rho0)
+            if warm is not None:
+                solver.warm_start(x=warm)
+            result = solver.solve(raise_error=False)
+            info, x, y = result.info, result.x, result.y
+        self._rho_dirty = int(getattr(info, "rho_updates", 1)) > 0
+        status = int(info.status_val)
         if status not in _ACCEPTED or x is None or not np.isfinite(x).all():
             self._restart()
             return self.hold(q_prev, status if status not in _ACCEPTED else STATUS_REJECTED, force)
@@ -345,7 +375,6 @@ class SafetyQp:
             self._restart()
             return self.hold(q_prev, STATUS_REJECTED, force)
         self._last_x = x.copy()
-        y = result.y
         tol = s.clamp_tolerance
         clamped = bool((y[sl["finger"]] > tol).any() or (y[sl["total"]] > tol).any()
                        or (y[sl["grip"]] < -tol).any())
@@ -353,4 +382,4 @@ class SafetyQp:
         traj = q_prev + dx
         traj[0] = cmd
         return QpResult(cmd, traj, status, True, finger, float(finger.sum() + force.palm), U, T, relaxed,
-                        clamped, float(max(0.0, z[0, NJ])), int(result.info.iter), float(result.info.solve_time))
+                        clamped, float(max(0.0, z[0, NJ])), int(info.iter), float(info.solve_time))

@@ -12,8 +12,16 @@
 #                      (meaningful for heavy objects, 0 = none): 100 g needs sum(f) >= m g / mu,
 #                      i.e. ~3.3 N at mu = 0.3 (slippery) and ~1.2 N at mu = 0.8, with margin
 #   contact_stiffness  stiffness of the contact (skin in series with the object) along the
-#                      normal, for the force model; the sim's skin is 20000 N/m, soft objects
-#                      300-800 N/m, hard ones 50000 N/m (write plain numbers: YAML reads 1.5e4 as a string)
+#                      normal, for the force model (write plain numbers: YAML reads 1.5e4 as a
+#                      string). Matched to the simulator by commanded steps on held objects
+#                      (benchmarks/safety_closed_loop.py, "force_model"): in the default
+#                      hydroelastic sim the soft objects (1e5-3e5 Pa) press back far stiffer than
+#                      their 300-800 N/m point stiffness: ~1100 N/m for the light ones (tube,
+#                      sponge), ~1500-1700 N/m for the heavy ones, which the demonstrator squeezes
+#                      deeper (mayonnaise, kitchen paper); the rows use 1200 and 1700, so the model
+#                      over-predicts a force change (the safe side) rather than under;
+#                      hard objects measure ~3500 N/m (the object gives way between the fingers),
+#                      their 15000 over-predicts by 10-20 %, on the safe side
 # taxel_max: the uSkin manual's absolute limit, never more than 3 N normal on one taxel.
 # objects: per-object overrides of any field, keyed by the object's catalog name; they apply on
 # top of the row that the object's labels select.
@@ -26,14 +34,14 @@ default:
 classes:
   light-hard-non_slippery:  {finger_max: 5.0, total_max: 10.0, min_grip: 0.0, contact_stiffness: 15000}
   light-hard-slippery:      {finger_max: 6.0, total_max: 12.0, min_grip: 0.0, contact_stiffness: 15000}
-  light-soft-non_slippery:  {finger_max: 2.0, total_max: 4.0,  min_grip: 0.0, contact_stiffness: 800}
-  light-soft-slippery:      {finger_max: 2.5, total_max: 5.0,  min_grip: 0.0, contact_stiffness: 800}
+  light-soft-non_slippery:  {finger_max: 2.0, total_max: 4.0,  min_grip: 0.0, contact_stiffness: 1200}
+  light-soft-slippery:      {finger_max: 2.5, total_max: 5.0,  min_grip: 0.0, contact_stiffness: 1200}
   heavy-hard-non_slippery:  {finger_max: 5.0, total_max: 10.0, min_grip: 1.8, contact_stiffness: 15000}
   heavy-hard-slippery:      {finger_max: 6.0, total_max: 12.0, min_grip: 4.0, contact_stiffness: 15000}
-  heavy-soft-non_slippery:  {finger_max: 2.5, total_max: 5.0,  min_grip: 1.8, contact_stiffness: 800}
-  heavy-soft-slippery:      {finger_max: 3.0, total_max: 6.0,  min_grip: 4.0, contact_stiffness: 800}
+  heavy-soft-non_slippery:  {finger_max: 2.5, total_max: 5.0,  min_grip: 1.8, contact_stiffness: 1700}
+  heavy-soft-slippery:      {finger_max: 3.0, total_max: 6.0,  min_grip: 4.0, contact_stiffness: 1700}
 
 objects:
-  sponge:       {total_max: 3.0, finger_max: 1.5, contact_stiffness: 300}
-  sponge_large: {total_max: 3.0, finger_max: 1.5, contact_stiffness: 300}
-  plastic_tube: {total_max: 4.5, contact_stiffness: 600}
+  sponge:       {total_max: 3.0, finger_max: 1.5}
+  sponge_large: {total_max: 3.0, finger_max: 1.5}
+  plastic_tube: {total_max: 4.5}
