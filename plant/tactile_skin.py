@@ -48,19 +48,22 @@ def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: 
     With ``point_body`` (M,) and ``taxel_body`` (K,) a contact only reaches taxels of its own
     body. Returns (taxel forces (K,3), mask (M,) of the contacts no taxel sensed).
     """
-    d2 = ((points[:, None, :] - taxel_positions[None, :, :]) ** 2).sum(-1)  # (M, K)
-    near = d2 < cutoff * cutoff
+    d2 = ((points * points).sum(1)[:, None] + (taxel_positions * taxel_positions).sum(1)[None, :]
+          - 2.0 * points @ taxel_positions.T)  # (M, K) squared distances
+    w = np.exp(d2 * (-0.5 / (sigma * sigma)))
+    far = d2 >= cutoff * cutoff
     if point_body is not None:
-        near &= point_body[:, None] == taxel_body[None, :]
-    w = np.exp(-d2 / (2 * sigma * sigma)) * near
-    total = w.sum(1, keepdims=True)
-    w = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
-    return w.T @ forces, total[:, 0] <= 0
+        far |= point_body[:, None] != taxel_body[None, :]
+    w[far] = 0.0
+    total = w.sum(1)
+    sensed = total > 0
+    w[sensed] /= total[sensed, None]
+    return w.T @ forces, ~sensed
 
 
 def to_taxel_frames(taxel_forces_B: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """(K,3) forces on the hand in the body frame -> (K,3) readings (s1, s2, f_n)."""
-    local = np.einsum("kji,kj->ki", frames, taxel_forces_B)  # R_BT^T f
+    local = np.matmul(taxel_forces_B[:, None, :], frames)[:, 0, :]  # (R_BT^T f)^T = f^T R_BT
     local[:, 2] *= -1.0
     return local
 
@@ -96,6 +99,7 @@ class TactileSkin(LeafSystem):
         self._taxel_slot = np.empty(layout.num_taxels, dtype=int)
         for b, taxels in self._body_taxels.items():
             self._taxel_slot[taxels] = self._body_slot[b]
+        self._slot_taxels = [self._body_taxels[b] for b in self._body_order]
         self._body_of_geometry = {
             geometry: index for index in self._body_order
             for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
@@ -160,16 +164,17 @@ class TactileSkin(LeafSystem):
         if gathered is None:
             return readings, unsensed
         points_W, forces_W, slot = gathered
-        present = np.unique(slot)
-        R_WB = np.zeros((len(self._body_order), 3, 3))
-        p_WB = np.zeros((len(self._body_order), 3))
-        for k in present:
+        present = sorted(set(slot.tolist()))
+        R_BW = np.empty((len(present), 3, 3))
+        p_WB = np.empty((len(present), 3))
+        row = np.empty(len(self._body_order), dtype=int)
+        for i, k in enumerate(present):
             X = poses[self._body_order[k]]
-            R_WB[k], p_WB[k] = X.rotation().matrix(), X.translation()
-        R = R_WB[slot]  # (M,3,3); body-frame vector = R^T (world vector)
-        points_B = np.einsum("mji,mj->mi", R, points_W - p_WB[slot])
-        forces_B = np.einsum("mji,mj->mi", R, forces_W)
-        taxels = np.flatnonzero(np.isin(self._taxel_slot, present))  # only the touched bodies' taxels
+            R_BW[i], p_WB[i], row[k] = X.rotation().matrix().T, X.translation(), i
+        r = row[slot]
+        points_B = np.matmul(R_BW[r], (points_W - p_WB[r])[:, :, None])[:, :, 0]
+        forces_B = np.matmul(R_BW[r], forces_W[:, :, None])[:, :, 0]
+        taxels = np.concatenate([self._slot_taxels[k] for k in present])  # the touched bodies' taxels
         taxel_forces, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[taxels],
                                                 self._config.sigma, self._config.cutoff, slot,
                                                 self._taxel_slot[taxels])
@@ -203,8 +208,8 @@ def _face_centroids_and_weights(surface) -> Tuple[np.ndarray, np.ndarray]:
         mesh, field = surface.tri_mesh_W(), surface.tri_e_MN()
     else:
         mesh, field = surface.poly_mesh_W(), surface.poly_e_MN()
-    m = mesh.num_elements()
-    centroids = np.array([mesh.element_centroid(f) for f in range(m)]).reshape(m, 3)
-    areas = np.array([mesh.area(f) for f in range(m)])
-    pressures = np.array([field.EvaluateCartesian(f, centroids[f]) for f in range(m)])
-    return centroids, np.clip(pressures, 0.0, None) * areas
+    faces = range(mesh.num_elements())
+    centroid, area, pressure = mesh.element_centroid, mesh.area, field.EvaluateCartesian
+    points = [centroid(f) for f in faces]
+    weights = [pressure(f, p) * area(f) for f, p in zip(faces, points)]
+    return np.array(points).reshape(-1, 3), np.clip(weights, 0.0, None)
