@@ -84,7 +84,8 @@ def _scenario_from_args(args):
 
 
 def _print_summary(summary: dict, out: Path) -> None:
-    keys = ("object", "label_class", "station_type", "lift", "peak_total_normal_force",
+    keys = ("object", "label_class", "station_type", "success", "palm_distance", "orientation_error_deg", "lift",
+            "peak_total_normal_force",
             "final_total_normal_force", "compression_peak_mm", "real_time_factor", "loop_jitter",
             "fault_fraction", "safety_enabled", "safety_fallbacks", "safety_clamped_fraction",
             "safety_max_force_ratio")
