@@ -212,4 +212,4 @@ def _face_centroids_and_weights(surface) -> Tuple[np.ndarray, np.ndarray]:
     centroid, area, pressure = mesh.element_centroid, mesh.area, field.EvaluateCartesian
     points = [centroid(f) for f in faces]
     weights = [pressure(f, p) * area(f) for f, p in zip(faces, points)]
-    return np.array(points).reshape(-1, 3), np.clip(weights, 0.0, None)
+    return np.array(points).reshape(-1, 3), np.maximum(np.array(weights), 0.0)
