@@ -33,7 +33,6 @@ from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, Multibo
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 
-from plant import allegro_figures as fig
 from plant.hand_model import HandContact, HandIndexing, PdGains, add_hand
 from plant.objects import ObjectSpec, add_object, load_catalog
 from plant.skin_layout import load_layout
@@ -137,6 +136,7 @@ class SimStation:
     indexing: HandIndexing
     config: StationConfig
     skin: Optional[TactileSkin] = None
+    systems: dict = field(default_factory=dict)  # the station's own systems, by role
 
     # Both setters take the root context of whatever diagram holds the station.
     def set_object_pose(self, context, x: float, y: float, yaw_deg: float, z: float | None = None):
@@ -203,7 +203,7 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
         station.skin = skin
     penetration = builder.AddNamedSystem("object_penetration", ObjectPenetration(plant, object_body, hand))
     builder.Connect(scene_graph.get_query_output_port(), penetration.get_input_port())
-    station._systems = dict(sanitizer=sanitizer, state_map=state_map, penetration=penetration)
+    station.systems.update(sanitizer=sanitizer, state_map=state_map, penetration=penetration)
     return station
 
 
@@ -213,7 +213,7 @@ def build_sim_station(config: StationConfig | None = None, meshcat=None,
     config = config or StationConfig()
     builder = DiagramBuilder()
     station = add_sim_station(builder, config, object_spec)
-    s = station._systems
+    s = station.systems
     plant, scene_graph = station.plant, station.scene_graph
     builder.ExportInput(s["sanitizer"].GetInputPort("position_command"), "hand.position_command")
     builder.ExportOutput(s["state_map"].get_output_port(), "hand.state")
@@ -237,7 +237,3 @@ def build_sim_station(config: StationConfig | None = None, meshcat=None,
     station.diagram = builder.Build()
     station.diagram.set_name("sim_station")
     return station
-
-
-__all__ = ["StationConfig", "SimStation", "build_sim_station", "add_sim_station", "hand_root_pose",
-           "CONTACT_MODELS", "fig"]
