@@ -1,6 +1,6 @@
 """Real-time factor of the sim station during the scripted grasp, with and without the skin.
 
-    python benchmarks/station.py [--duration 5] [--repeats 2] [--object potato_chip_cylinder]
+    python benchmarks/station.py [--duration S] [--repeats 2] [--object potato_chip_cylinder]
 
 Prints JSON: for each contact model, ``rtf_with_skin``, ``rtf_without_skin`` (simulated
 seconds per wall-clock second, best of the repeats) and ``skin_overhead`` (the fraction the
@@ -23,17 +23,18 @@ MODELS = {"hydroelastic_with_fallback": 0.005, "point": 0.002}
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--duration", type=float, default=5.0)
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds to simulate (default: the scenario's whole episode: approach, pinch, lift, hold)")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--object", default="potato_chip_cylinder")
     parser.add_argument("--time-step", type=float, default=None, help="one time step for both models")
     args = parser.parse_args()
     base = load_scenario()
     base.recording = False
-    base.duration = args.duration
+    base.duration = args.duration or base.duration
     base.station.object = args.object
     base.randomization.enabled = False
-    out = {"object": args.object, "duration": args.duration,
+    out = {"object": args.object, "duration": base.duration,
            "skin_rate": base.station.skin.rate, "default_contact_model": base.station.contact_model,
            "cpu_count": os.cpu_count(), "machine": platform.machine()}
     for model, time_step in MODELS.items():
@@ -50,7 +51,8 @@ def main() -> None:
                 if with_skin:
                     lift = summary["lift"]
         with_skin, without = min(walls[True]), min(walls[False])
-        out[model] = {"time_step": args.time_step or time_step, "rtf_with_skin": args.duration / with_skin, "rtf_without_skin": args.duration / without,
+        out[model] = {"time_step": args.time_step or time_step, "rtf_with_skin": base.duration / with_skin,
+                      "rtf_without_skin": base.duration / without,
                       "skin_overhead": with_skin / without - 1.0, "lift_m": lift}
     print(json.dumps(out, indent=2))
 
