@@ -1,7 +1,8 @@
 """The ``hybrid-ctrl`` command line.
 
     hybrid-ctrl info [--json] [--layout NAME|FILE]
-    hybrid-ctrl simulate --object NAME --controller scripted --duration S --out DIR
+    hybrid-ctrl simulate --object NAME --controller scripted|policy [--checkpoint FILE]
+                         --duration S --out DIR
                          [--meshcat] [--scenario FILE] [--catalog FILE] [--trial N]
     hybrid-ctrl demo [--out DIR]
 """
@@ -63,6 +64,26 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def add_policy_args(parser) -> None:
+    """``--checkpoint`` and ``--blend`` (the learned policy's; need ``--controller policy``)."""
+    parser.add_argument("--checkpoint", default=None,
+                        help="policy checkpoint (default: the scenario's policy.checkpoint, else the "
+                             "shipped learned_prior/data/gcn-compact.pt); needs --controller policy")
+    parser.add_argument("--blend", type=float, default=None, help="policy blend in (0, 1] (default 1)")
+
+
+def apply_policy_args(scenario, args, source: str) -> None:
+    """Put ``--checkpoint`` / ``--blend`` into ``scenario.policy`` (after ``--controller``)."""
+    for flag, key in (("--checkpoint", "checkpoint"), ("--blend", "blend")):
+        value = getattr(args, key, None)
+        if value is None:
+            continue
+        if scenario.controller != "policy":
+            raise ConfigError(source, flag, f"is for the policy controller, but the controller is "
+                                            f"{scenario.controller!r} (add --controller policy)")
+        setattr(scenario.policy, key, str(value) if key == "checkpoint" else float(value))
+
+
 def _scenario_from_args(args):
     from hybrid_ctrl.scenario import load_scenario, validate
 
@@ -74,6 +95,7 @@ def _scenario_from_args(args):
         scenario.station.catalog = args.catalog
     if getattr(args, "controller", None):
         scenario.controller = args.controller
+    apply_policy_args(scenario, args, source)
     if getattr(args, "duration", None):
         scenario.duration = args.duration
     if getattr(args, "meshcat", False):
@@ -122,6 +144,8 @@ def _cmd_demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from hybrid_ctrl.scenario import CONTROLLERS
+
     parser = argparse.ArgumentParser(prog="hybrid-ctrl", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -133,7 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="run one episode and write summary.json + recording.html")
     p.add_argument("--object", default=None)
-    p.add_argument("--controller", default=None, choices=("scripted",))
+    p.add_argument("--controller", default=None, choices=CONTROLLERS)
+    add_policy_args(p)
     p.add_argument("--duration", type=float, default=None)
     p.add_argument("--out", default=None)
     p.add_argument("--meshcat", action="store_true", help="serve Meshcat live on localhost")

@@ -3,8 +3,16 @@
 ::
 
     labels (constant) ----------------------------+
-    controller (scripted; later the policy) --> SafetyFilter --> station "hand.position_command"
+    controller (scripted or policy) -----------> SafetyFilter --> station "hand.position_command"
                  station "hand.state", "hand.tactile" --^   (only when scenario.safety.enabled)
+
+``scenario.controller`` picks the ``controller`` system: ``scripted``, the demonstrator's
+:class:`~hybrid_ctrl.scripted.JointTrajectorySource` (open-loop keyframes planned for the
+object's pose), or ``policy``, :class:`learned_prior.policy.GcnPolicy` loaded from
+``scenario.policy.checkpoint`` (closed loop: it reads ``hand.state``, ``hand.tactile`` and the
+labels every control period; it never sees the object's pose). Either way the hand starts in
+the demonstrator's open posture (:func:`hybrid_ctrl.scripted.open_posture`), which is where
+every demonstration the policy learned from started.
 
 :func:`add_controller` connects only to the station's exported ports ``hand.state``,
 ``hand.tactile`` and ``hand.position_command``, which the sim station
@@ -18,7 +26,8 @@ The labels the filter gets: the object's (from the catalog), or
 that label row of the limits table alone, without the object's per-name overrides (it is told
 about a different object). The labels the controller plans with: the object's, or
 ``scenario.controller_labels_override`` (:func:`planning_spec`): the scripted demonstrator then
-squeezes as it would for an object with those labels. The two overrides are independent, so
+squeezes as it would for an object with those labels, and the policy reads those labels (from
+the ``labels`` source when they equal the filter's, else from a ``controller_labels`` source). The two overrides are independent, so
 the paper's wrong-label test is "controller told wrong labels, filter told the true ones".
 """
 
@@ -31,7 +40,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from hybrid_ctrl.scenario import Scenario
-from hybrid_ctrl.scripted import JointTrajectorySource, scripted_keyframes
+from hybrid_ctrl.scripted import JointTrajectorySource, open_posture, scripted_keyframes
 from plant.objects import LABEL_NAMES, ObjectSpec, labels_from_names
 
 STATION_PORTS = ("hand.state", "hand.tactile", "hand.position_command")
@@ -41,7 +50,7 @@ STATION_PORTS = ("hand.state", "hand.tactile", "hand.position_command")
 class ControllerHandles:
     """What :func:`add_controller` added to the builder."""
 
-    controller: object  # the proposal source (JointTrajectorySource; later the learned policy)
+    controller: object  # the proposal source (JointTrajectorySource or learned_prior.policy.GcnPolicy)
     labels: object  # ConstantVectorSource of the 6 labels
     safety: Optional[object]  # safety_qp.system.SafetyFilter, or None (safety disabled)
     visualizer: Optional[object]  # safety_qp.meshcat_safety.SafetyVisualizer, or None
@@ -49,8 +58,8 @@ class ControllerHandles:
     command: object  # output port connected to the station's hand.position_command
     label_values: np.ndarray  # (6,) what the labels source gives
     limits_object: Optional[str]  # the object name the filter's per-object overrides use
-    initial_positions: np.ndarray  # (16,) the trajectory's first knot (the hand's start in sim)
-    ik_converged: bool
+    initial_positions: np.ndarray  # (16,) the hand's start: the trajectory's first knot (open posture)
+    ik_converged: Optional[bool]  # None for the policy (it plans nothing)
     keyframes: Tuple[list, list] = field(default_factory=lambda: ([], []))  # (times, knots)
 
 
@@ -97,19 +106,28 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
     """Add the controller half for ``scenario`` to ``builder`` and drive ``station_diagram``.
 
     ``station_diagram``: the station as a system already in ``builder`` (sim or hardware);
-    ``spec``: the object (the demonstrator plans with :func:`planning_spec`'s labels); ``object_pose_xy_yaw``: (x, y, yaw deg) the scripted demonstrator
-    plans for; ``layout``: the station's skin layout. Systems added (by name): ``controller``,
-    ``labels``, and with ``scenario.safety.enabled`` ``safety_filter`` (plus
-    ``safety_visualizer`` when ``meshcat`` is given)."""
+    ``spec``: the object (the controller is told :func:`planning_spec`'s labels);
+    ``object_pose_xy_yaw``: (x, y, yaw deg) the scripted demonstrator plans for (unused by the
+    policy); ``layout``: the station's skin layout. Systems added (by name): ``controller``
+    (scripted or policy, per ``scenario.controller``), ``labels`` (``controller_labels`` too
+    for a policy told other labels than the filter), and with ``scenario.safety.enabled``
+    ``safety_filter`` (plus ``safety_visualizer`` when ``meshcat`` is given)."""
     _check_station(station_diagram, layout)
-    x, y, yaw = (float(v) for v in object_pose_xy_yaw)
-    p_WO = np.array([x, y, spec.half_height])
-    times, knots, ik_ok = scripted_keyframes(planning_spec(scenario, spec), p_WO, scenario.station.hand_height,
-                                             yaw, scenario.scripted)
-    controller = builder.AddNamedSystem("controller", JointTrajectorySource(times, knots, scenario.control_period))
     label_values, limits_object = controller_labels(scenario, spec)
     labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
-    proposal = controller.get_output_port()
+    if scenario.controller == "policy":
+        controller = _add_policy(builder, station_diagram, scenario, spec, layout, labels, label_values)
+        times, knots, ik_ok = [0.0], [open_posture()], None
+        proposal = controller.GetOutputPort("proposal")
+    else:
+        x, y, yaw = (float(v) for v in object_pose_xy_yaw)
+        p_WO = np.array([x, y, spec.half_height])
+        times, knots, ik_ok = scripted_keyframes(planning_spec(scenario, spec), p_WO,
+                                                 scenario.station.hand_height, yaw, scenario.scripted)
+        ik_ok = bool(ik_ok)
+        controller = builder.AddNamedSystem("controller",
+                                            JointTrajectorySource(times, knots, scenario.control_period))
+        proposal = controller.get_output_port()
     command, safety, visualizer = proposal, None, None
     if scenario.safety.enabled:
         from safety_qp.system import SafetyFilter
@@ -122,6 +140,13 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         builder.Connect(station_diagram.GetOutputPort("hand.state"), safety.GetInputPort("hand.state"))
         builder.Connect(station_diagram.GetOutputPort("hand.tactile"), safety.GetInputPort("hand.tactile"))
         builder.Connect(labels.get_output_port(), safety.GetInputPort("labels"))
+        if station_diagram.HasOutputPort("hardware.fault"):  # hold while the hand is not live
+            from pydrake.systems.primitives import MatrixGain
+
+            fault = station_diagram.GetOutputPort("hardware.fault")
+            flag = builder.AddNamedSystem("fault_flag", MatrixGain(np.eye(1, fault.size())))
+            builder.Connect(fault, flag.get_input_port())
+            builder.Connect(flag.get_output_port(), safety.GetInputPort("hold"))
         command = safety.GetOutputPort("position_command")
         if meshcat is not None:
             from plant.station import hand_root_pose
@@ -136,7 +161,30 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
             builder.Connect(station_diagram.GetOutputPort("hand.state"), visualizer.GetInputPort("hand.state"))
     builder.Connect(command, station_diagram.GetInputPort("hand.position_command"))
     return ControllerHandles(controller, labels, safety, visualizer, proposal, command, label_values,
-                             limits_object, np.asarray(knots[0], float), bool(ik_ok), (times, knots))
+                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots))
+
+
+def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec, layout,
+                labels, label_values: np.ndarray):
+    """Add ``GcnPolicy`` (named ``controller``) and connect its inputs; the labels it reads are
+    the controller's (:func:`planning_spec`), a ``controller_labels`` source when they differ
+    from the filter's."""
+    import torch
+
+    from hybrid_ctrl.scenario import policy_checkpoint
+    from learned_prior.policy import GcnPolicy
+
+    if scenario.policy.threads > 0:
+        torch.set_num_threads(int(scenario.policy.threads))
+    policy = builder.AddNamedSystem("controller", GcnPolicy(
+        str(policy_checkpoint(scenario.policy)), layout, scenario.control_period, blend=scenario.policy.blend))
+    planned = np.asarray(planning_spec(scenario, spec).labels, dtype=float)
+    if not np.array_equal(planned, label_values):
+        labels = builder.AddNamedSystem("controller_labels", ConstantVectorSource(planned))
+    builder.Connect(station_diagram.GetOutputPort("hand.state"), policy.GetInputPort("hand.state"))
+    builder.Connect(station_diagram.GetOutputPort("hand.tactile"), policy.GetInputPort("hand.tactile"))
+    builder.Connect(labels.get_output_port(), policy.GetInputPort("labels"))
+    return policy
 
 
 # ----------------------------------------------------------------------------- logs, summary

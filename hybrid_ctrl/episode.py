@@ -46,6 +46,20 @@ def _quat_tilt_deg(q_wxyz: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(zz, -1, 1))))
 
 
+def policy_summary(scenario: Scenario, status: Optional[np.ndarray]) -> dict:
+    """The summary's policy fields (empty for the scripted controller): the checkpoint file
+    and, from the policy's ``status`` log (3, T), its forward passes and held ticks."""
+    if status is None:
+        return {}
+    from hybrid_ctrl.scenario import policy_checkpoint
+    from learned_prior.policy import STATUS_HOLDS, STATUS_UPDATES
+
+    return {"policy_checkpoint": str(policy_checkpoint(scenario.policy)),
+            "policy_blend": float(scenario.policy.blend),
+            "policy_updates": int(status[STATUS_UPDATES, -1]) if status.size else 0,
+            "policy_holds": int(status[STATUS_HOLDS, -1]) if status.size else 0}
+
+
 def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial: int = 0,
                 meshcat=None, record: bool = False) -> dict:
     """Simulate ``scenario`` once (trial ``trial`` of its pose randomisation) and return the
@@ -74,6 +88,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
              ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded")}
     if handles.safety is not None:
         ports["safety.status"] = handles.safety.GetOutputPort("status")
+    if scenario.controller == "policy":
+        ports["policy.status"] = handles.controller.GetOutputPort("status")
     logs = add_logs(builder, ports, scenario.control_period)
     diagram = builder.Build()
 
@@ -123,6 +139,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         "compression_final_mm": float(penetration[-1] * 1e3) if spec.soft else None,
         **safety_summary(scenario, spec, handles, normal_total,
                          log("safety.status") if handles.safety is not None else None),
+        **policy_summary(scenario, log("policy.status") if scenario.controller == "policy" else None),
         "scenario": asdict(scenario),
     }
     write_outputs(summary, out_dir, meshcat if scenario.recording else None)

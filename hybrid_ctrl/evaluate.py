@@ -10,7 +10,7 @@ import multiprocessing
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 
 TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
               "peak_total_normal_force", "final_total_normal_force", "compression_peak_mm",
@@ -80,6 +80,8 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
         }
     return {
         "controller": scenario.controller,
+        **({"policy_checkpoint": str(policy_checkpoint(scenario.policy)), "policy_blend": scenario.policy.blend}
+           if scenario.controller == "policy" else {}),
         "seed": seed,
         "trials_per_object": trials,
         "objects": per_object,

@@ -23,7 +23,7 @@ from pydrake.systems.framework import DiagramBuilder
 from hybrid_ctrl import __version__
 from hybrid_ctrl.diagram import (add_controller, add_logs, hardware_layout, nominal_object_pose,
                                  safety_summary, scenario_object)
-from hybrid_ctrl.episode import write_outputs
+from hybrid_ctrl.episode import policy_summary, write_outputs
 from hybrid_ctrl.scenario import Scenario
 
 
@@ -41,6 +41,8 @@ def build_hardware_diagram(scenario: Scenario, lcm=None, meshcat=None):
              ("hand.state", "hand.tactile", "hand.position_commanded", "hardware.fault")}
     if handles.safety is not None:
         ports["safety.status"] = handles.safety.GetOutputPort("status")
+    if scenario.controller == "policy":
+        ports["policy.status"] = handles.controller.GetOutputPort("status")
     logs = add_logs(builder, ports, scenario.control_period)
     diagram = builder.Build()
     diagram.set_name("hardware_controller")
@@ -103,6 +105,7 @@ def run_hardware_episode(scenario: Scenario, out_dir: Optional[Path | str] = Non
         "final_total_normal_force": float(normal_total[-1]) if normal_total.size else 0.0,
         **safety_summary(scenario, spec, handles, normal_total,
                          log("safety.status") if handles.safety is not None else None),
+        **policy_summary(scenario, log("policy.status") if scenario.controller == "policy" else None),
         "scenario": asdict(scenario),
     }
     write_outputs(summary, out_dir, meshcat if scenario.recording else None)

@@ -31,6 +31,7 @@ Context: one GcnPolicy serves one simulation at a time.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Optional, Union
 
 import numpy as np
@@ -38,6 +39,7 @@ import torch
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 NJ = 16
+DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "gcn-compact.pt"  # the shipped policy (package data)
 STATUS_HELD, STATUS_HOLDS, STATUS_UPDATES = 0, 1, 2
 STATUS_SIZE = 3
 

@@ -5,7 +5,10 @@ Input ports (vector-valued):
 - ``proposal`` (16): joint targets proposed by the policy, joint_0 .. joint_15;
 - ``hand.state`` (32): measured q then v, same joint order (only q is used);
 - ``hand.tactile`` (3 N): taxel k is ``[3k:3k+3]`` = (shear t1, shear t2, normal), newtons;
-- ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``, 0/1.
+- ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``, 0/1;
+- ``hold`` (1, optional): while > 0.5 (e.g. the hardware station's ``hardware.fault[0]``) the
+  filter does not move: its command is re-seeded from the measured q (solver status
+  ``STATUS_HELD``), so when the hand is released the command continues from where the hand is.
 
 Output ports (both read the discrete state, so neither depends directly on an input):
 
@@ -43,6 +46,7 @@ NJ = 16
 STATUS_SOLVER, STATUS_FALLBACK, STATUS_FALLBACKS, STATUS_CLAMPED = 0, 1, 2, 3
 STATUS_PREDICTED_TOTAL, STATUS_LIMIT, STATUS_CLASS = 4, 5, 6
 STATUS_SIZE = 7
+STATUS_HELD = -3  # solver status while the ``hold`` input is set
 
 
 class SafetyFilter(LeafSystem):
@@ -65,6 +69,7 @@ class SafetyFilter(LeafSystem):
         self._state = self.DeclareVectorInputPort("hand.state", 2 * NJ)
         self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * n)
         self._labels = self.DeclareVectorInputPort("labels", 6)
+        self._hold = self.DeclareVectorInputPort("hold", 1)
         self._command_index = self.DeclareDiscreteState(BasicVector(init))
         status0 = np.zeros(STATUS_SIZE)
         status0[STATUS_SOLVER] = STATUS_NOT_RUN
@@ -88,6 +93,14 @@ class SafetyFilter(LeafSystem):
     def _update(self, context, discrete_state):
         last = context.get_discrete_state(self._command_index).get_value()
         status = context.get_discrete_state(self._status_index).get_value()
+        if self._hold.HasValue(context) and self._hold.Eval(context)[0] > 0.5:
+            q = self._state.Eval(context)[:NJ]
+            out = status.copy()
+            out[STATUS_SOLVER], out[STATUS_FALLBACK], out[STATUS_CLAMPED] = STATUS_HELD, 0.0, 0.0
+            if np.all(np.isfinite(q)):
+                discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(q))
+            discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)
+            return
         tick = self.core.step(self._proposal.Eval(context), self._state.Eval(context),
                               self._tactile.Eval(context), self._labels.Eval(context), last)
         out = np.empty(STATUS_SIZE)

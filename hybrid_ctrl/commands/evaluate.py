@@ -4,17 +4,20 @@ from pathlib import Path
 
 
 def _run(args) -> int:
+    from hybrid_ctrl.cli import apply_policy_args
     from hybrid_ctrl.evaluate import evaluate, format_table, write_report
     from hybrid_ctrl.scenario import load_scenario, validate
     from plant.objects import load_catalog
 
     scenario = load_scenario(args.scenario)
     scenario.controller = args.controller
+    source = str(args.scenario or "command line")
+    apply_policy_args(scenario, args, source)
     if args.catalog:
         scenario.station.catalog = args.catalog
     if args.duration:
         scenario.duration = args.duration
-    validate(scenario, str(args.scenario or "command line"))
+    validate(scenario, source)
     objects = load_catalog(scenario.station.catalog or None).names(args.objects)
     report = evaluate(scenario, objects, args.trials, args.seed, workers=args.workers,
                       progress=not args.no_progress)
@@ -27,7 +30,11 @@ def _run(args) -> int:
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="N randomised trials per object; per-object and overall success")
-    p.add_argument("--controller", default="scripted", choices=("scripted",))
+    from hybrid_ctrl.cli import add_policy_args
+    from hybrid_ctrl.scenario import CONTROLLERS
+
+    p.add_argument("--controller", default="scripted", choices=CONTROLLERS)
+    add_policy_args(p)
     p.add_argument("--objects", default="train", help="train, untrained, all or NAME,NAME,...")
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)

@@ -14,7 +14,7 @@ from hybrid_ctrl.scenario import Scenario, SafetyConfig, validate
 from plant.hardware_station import HardwareConfig, build_hardware_station
 from plant.station import build_sim_station
 from safety_qp.limits import ALL_KEYS
-from safety_qp.system import STATUS_CLASS, STATUS_LIMIT, STATUS_SIZE, STATUS_SOLVER
+from safety_qp.system import STATUS_CLASS, STATUS_LIMIT, STATUS_SIZE, STATUS_HELD, STATUS_SOLVER
 
 CONTROLLER_SYSTEMS = ("controller", "labels", "safety_filter")
 
@@ -67,8 +67,12 @@ def test_same_controller_half_on_both_stations(sim_station, hardware_station):
     hw_diagram, hw = _controller_diagram(hardware_station.diagram, hardware_station.layout, scenario, spec)
     for name in CONTROLLER_SYSTEMS:
         assert _ports(sim_diagram.GetSubsystemByName(name)) == _ports(hw_diagram.GetSubsystemByName(name)), name
-    # wired identically, to the station's exported port names only
-    assert _connections(sim_diagram) == _connections(hw_diagram) == {
+    # wired identically, to the station's exported port names only; the hardware station's
+    # fault flag also holds the filter while the hand is not live
+    hw_connections = _connections(hw_diagram)
+    assert hw_connections.pop(("safety_filter", "hold")) == ("fault_flag", "y0")
+    assert hw_connections.pop(("fault_flag", "u0")) == ("station", "hardware.fault")
+    assert _connections(sim_diagram) == hw_connections == {
         ("safety_filter", "proposal"): ("controller", "joint_targets"),
         ("safety_filter", "hand.state"): ("station", "hand.state"),
         ("safety_filter", "hand.tactile"): ("station", "hand.tactile"),
@@ -84,7 +88,8 @@ def test_same_controller_half_on_both_stations(sim_station, hardware_station):
         context = simulator.get_context()
         safety_context = handles.safety.GetMyContextFromRoot(context)
         status = handles.safety.GetOutputPort("status").Eval(safety_context)
-        assert status[STATUS_SOLVER] == 1
+        # no hand answers the hardware station here: its fault holds the filter
+        assert status[STATUS_SOLVER] == (1 if handles is sim else STATUS_HELD)
         results.append(handles.proposal.Eval(handles.controller.GetMyContextFromRoot(context)))
     np.testing.assert_array_equal(results[0], results[1])
     np.testing.assert_array_equal(sim.label_values, hw.label_values)

@@ -61,6 +61,7 @@ def test_the_controller_half_is_the_sim_one(run):
         ("safety_filter", "hand.tactile"): ("station", "hand.tactile"),
         ("safety_filter", "labels"): ("labels", "y0"),
         ("station", "hand.position_command"): ("safety_filter", "position_command"),
+        ("safety_filter", "hold"): ("fault_flag", "y0"),  # the hardware fault holds the filter
     }
     assert loop.controller.limits_object == "sponge"
 

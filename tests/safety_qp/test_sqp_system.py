@@ -43,7 +43,8 @@ def test_ports(layout, limits, kinematics):
     safety = SafetyFilter(layout, limits, kinematics=kinematics)
     sizes = {safety.get_input_port(i).get_name(): safety.get_input_port(i).size()
              for i in range(safety.num_input_ports())}
-    assert sizes == {"proposal": 16, "hand.state": 32, "hand.tactile": 3 * layout.num_taxels, "labels": 6}
+    assert sizes == {"proposal": 16, "hand.state": 32, "hand.tactile": 3 * layout.num_taxels, "labels": 6,
+                     "hold": 1}
     out = {safety.get_output_port(i).get_name(): safety.get_output_port(i).size()
            for i in range(safety.num_output_ports())}
     assert out == {"position_command": 16, "status": STATUS_SIZE}
@@ -109,3 +110,31 @@ def test_invalid_labels_use_the_default_row(layout, limits, kinematics):
     _, status = outputs(safety, simulator)
     assert status[STATUS_CLASS] == -1 and status[STATUS_FALLBACK] == 0
     assert status[STATUS_LIMIT] == limits.row("default").total_max
+
+
+def test_hold_input_keeps_the_command_at_the_measured_hand():
+    """While ``hold`` is set (the hardware station in fault) the filter follows the measured q
+    instead of walking toward the proposal, so release does not jump."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from plant.skin_layout import load_layout
+    from safety_qp.system import STATUS_HELD, SafetyFilter
+
+    layout = load_layout("paper-384")
+    builder = DiagramBuilder()
+    f = builder.AddSystem(SafetyFilter(layout))
+    q = np.full(16, 0.3)
+    q[12] = 0.5
+    for port, value in (("proposal", np.full(16, 1.0)), ("hand.state", np.concatenate([q, np.zeros(16)])),
+                        ("hand.tactile", np.zeros(3 * layout.num_taxels)), ("labels", [1, 0, 1, 0, 1, 0]),
+                        ("hold", [1.0])):
+        src = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
+        builder.Connect(src.get_output_port(), f.GetInputPort(port))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.2)
+    context = f.GetMyContextFromRoot(simulator.get_context())
+    np.testing.assert_allclose(f.GetOutputPort("position_command").Eval(context), q)
+    assert f.GetOutputPort("status").Eval(context)[0] == STATUS_HELD
