@@ -62,6 +62,15 @@ class ControllerHandles:
     ik_converged: Optional[bool]  # None for the policy (it plans nothing)
     keyframes: Tuple[list, list] = field(default_factory=lambda: ([], []))  # (times, knots)
 
+    def status_ports(self) -> Dict[str, object]:
+        """The controller half's status outputs to log: ``safety.status``, ``policy.status``."""
+        ports = {}
+        if self.safety is not None:
+            ports["safety.status"] = self.safety.GetOutputPort("status")
+        if self.controller.HasOutputPort("status"):
+            ports["policy.status"] = self.controller.GetOutputPort("status")
+        return ports
+
 
 def controller_labels(scenario: Scenario, spec: ObjectSpec, source: str = "<scenario>"
                       ) -> Tuple[np.ndarray, Optional[str]]:

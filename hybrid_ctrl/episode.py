@@ -86,10 +86,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     knots, ik_ok = [handles.initial_positions], handles.ik_converged
     ports = {p: station.diagram.GetOutputPort(p) for p in
              ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded")}
-    if handles.safety is not None:
-        ports["safety.status"] = handles.safety.GetOutputPort("status")
-    if scenario.controller == "policy":
-        ports["policy.status"] = handles.controller.GetOutputPort("status")
+    ports.update(handles.status_ports())
     logs = add_logs(builder, ports, scenario.control_period)
     diagram = builder.Build()
 

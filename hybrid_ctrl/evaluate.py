@@ -35,6 +35,27 @@ def _run_one(task) -> dict:
     return {k: summary[k] for k in TRIAL_KEYS}
 
 
+def parallel_map(function, tasks, workers: int, progress: bool, desc: str, unit: str) -> List:
+    """``[function(t) for t in tasks]`` in order, in ``workers`` spawned processes when more than
+    one, with a progress bar. ``function`` must be importable (module level)."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), desc=desc, unit=unit)
+    results = []
+    if workers > 1 and len(tasks) > 1:
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+            for r in pool.imap(function, tasks):
+                results.append(r)
+                bar and bar.update()
+    else:
+        for task in tasks:
+            results.append(function(task))
+            bar and bar.update()
+    bar and bar.close()
+    return results
+
+
 def _mean(values):
     values = [v for v in values if v is not None]
     return sum(values) / len(values) if values else None
@@ -51,21 +72,7 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
         s.meshcat = False
         s.randomization.seed = seed
         tasks += [(s, k) for k in range(trials)]
-    results: List[dict] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(tasks), desc="evaluate", unit="trial")
-    if workers > 1:
-        with multiprocessing.get_context("spawn").Pool(workers) as pool:
-            for r in pool.imap(_run_one, tasks):
-                results.append(r)
-                bar and bar.update()
-    else:
-        for task in tasks:
-            results.append(_run_one(task))
-            bar and bar.update()
-    bar and bar.close()
+    results = parallel_map(_run_one, tasks, workers, progress, "evaluate", "trial")
     per_object = {}
     for name in objects:
         rows = [r for r in results if r["object"] == name]

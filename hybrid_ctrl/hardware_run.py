@@ -39,10 +39,7 @@ def build_hardware_diagram(scenario: Scenario, lcm=None, meshcat=None):
     handles = add_controller(builder, station, scenario, spec, nominal_object_pose(scenario), layout, meshcat)
     ports = {p: station.GetOutputPort(p) for p in
              ("hand.state", "hand.tactile", "hand.position_commanded", "hardware.fault")}
-    if handles.safety is not None:
-        ports["safety.status"] = handles.safety.GetOutputPort("status")
-    if scenario.controller == "policy":
-        ports["policy.status"] = handles.controller.GetOutputPort("status")
+    ports.update(handles.status_ports())
     logs = add_logs(builder, ports, scenario.control_period)
     diagram = builder.Build()
     diagram.set_name("hardware_controller")

@@ -22,7 +22,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import multiprocessing
 import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -240,22 +239,9 @@ def _effective_limit(table, key: str, names: Sequence[str]) -> float:
 
 
 def _run(tasks, workers: int, progress: bool) -> List[dict]:
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(tasks), desc="tune-limits", unit="run")
-    results = []
-    if workers > 1 and len(tasks) > 1:
-        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
-            for r in pool.imap(_run_one, tasks):
-                results.append(r)
-                bar and bar.update()
-    else:
-        for task in tasks:
-            results.append(_run_one(task))
-            bar and bar.update()
-    bar and bar.close()
-    return results
+    from hybrid_ctrl.evaluate import parallel_map
+
+    return parallel_map(_run_one, tasks, workers, progress, "tune-limits", "run")
 
 
 # ----------------------------------------------------------------------------- outputs
