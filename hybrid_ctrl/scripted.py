@@ -1,15 +1,16 @@
 """The scripted demonstrator: open, pinch the object with the thumb against the fingers, lift it
-into the palm and pull it into a power grasp. Privileged: it reads the object's initial pose,
-size and property labels.
+into the palm and hold it there. Privileged: it reads the object's initial pose, size and
+property labels.
 
 Fingertip targets come from Drake's ``InverseKinematics`` on a kinematics-only copy of the
 hand: the thumb tip on the wrist side of the object, the index and middle tips on the finger
-side, at the object's mid-height, each sphere ``squeeze`` metres inside the surface (the PD
-error that makes the grip force); the lift raises the same pinch until the object's top is
-``palm_clearance`` below the palm. Joint
-targets are interpolated linearly between the keyframes (``open -> pre-pinch -> pinch ->
-lift -> hold``). This is the station's smoke-test motion; the full demonstrator (precision
-to power grasp, label-aware) is a later piece of work.
+side, at the object's mid-height where the world x line through each finger meets the
+object's cross-section (so a yawed object is met where its faces are), each sphere
+``squeeze`` metres inside the surface (the PD error that makes the grip force; chosen from the
+labels by :func:`grip_plan`); the lift raises the same pinch until the object's top is
+``palm_clearance`` below the palm. Joint targets are interpolated linearly between the
+keyframes (``open -> pre-pinch -> pinch -> lift -> final``) and sampled at the control
+period. ``power_wrap`` (off by default) ends with index, middle and ring wrapped alike.
 """
 
 from dataclasses import dataclass
