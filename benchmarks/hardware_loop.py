@@ -92,15 +92,11 @@ def controller_role(rate_hz: float, duration: float, url: str) -> dict:
     from pydrake.lcm import DrakeLcm
     from pydrake.systems.framework import DiagramBuilder
 
-    from plant.hardware_station import build_hardware_station, make_realtime_simulator
+    from plant.hardware_station import build_hardware_station, make_realtime_simulator, wait_for_status
 
     config = _config(rate_hz, url)
     lcm = DrakeLcm(url)
-    seen = []
-    lcm.Subscribe(config.status_channel, seen.append)
-    deadline = time.monotonic() + 60
-    while not seen and time.monotonic() < deadline:
-        lcm.HandleSubscriptions(100)
+    seen = wait_for_status(lcm, config.status_channel, 60.0)
     station = build_hardware_station(config, lcm=lcm)
     builder = DiagramBuilder()
     hw = builder.AddSystem(station.diagram)

@@ -35,6 +35,16 @@ def _run_one(task) -> dict:
     return {k: summary[k] for k in TRIAL_KEYS}
 
 
+def trial_scenario(scenario: Scenario, object_name: str, seed: int) -> Scenario:
+    """A copy of ``scenario`` for batch trials of ``object_name``: no Meshcat, no recording."""
+    s = copy.deepcopy(scenario)
+    s.station.object = object_name
+    s.recording = False
+    s.meshcat = False
+    s.randomization.seed = seed
+    return s
+
+
 def parallel_map(function, tasks, workers: int, progress: bool, desc: str, unit: str) -> List:
     """``[function(t) for t in tasks]`` in order, in ``workers`` spawned processes when more than
     one, with a progress bar. ``function`` must be importable (module level)."""
@@ -64,14 +74,7 @@ def _mean(values):
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
              progress: bool = True) -> Dict:
     """Run ``trials`` episodes per object; returns per-trial results and success rates."""
-    tasks = []
-    for name in objects:
-        s = copy.deepcopy(scenario)
-        s.station.object = name
-        s.recording = False
-        s.meshcat = False
-        s.randomization.seed = seed
-        tasks += [(s, k) for k in range(trials)]
+    tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
     results = parallel_map(_run_one, tasks, workers, progress, "evaluate", "trial")
     per_object = {}
     for name in objects:

@@ -19,13 +19,13 @@ class: success rate and the peak measured total force against the total limit).
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
+from hybrid_ctrl.evaluate import trial_scenario
 from hybrid_ctrl.scenario import Scenario
 
 DEFAULT_SCALES = (0.5, 0.7, 0.85, 1.0, 1.3)
@@ -156,11 +156,7 @@ def _tasks(scenario: Scenario, classes: Dict[str, List[str]], scales, trials: in
             table = scale_table(base, key, scale, names)
             path = write_limits(table, workdir / f"limits_{key}_{scale:g}.yaml")
             for name in names:
-                s = copy.deepcopy(scenario)
-                s.station.object = name
-                s.recording = False
-                s.meshcat = False
-                s.randomization.seed = seed
+                s = trial_scenario(scenario, name, seed)
                 s.safety.enabled = True
                 s.safety.limits = str(path)
                 s.safety.labels_override = []

@@ -269,6 +269,17 @@ def build_hardware_station(config: Optional[HardwareConfig] = None, layout=None,
     return station
 
 
+def wait_for_status(lcm, channel: str, timeout: float) -> bool:
+    """Block until one message arrives on ``channel`` (e.g. the driver or emulator is up), at
+    most ``timeout`` seconds; True if one did."""
+    seen = []
+    lcm.Subscribe(channel, seen.append)
+    deadline = time.monotonic() + timeout
+    while not seen and time.monotonic() < deadline:
+        lcm.HandleSubscriptions(100)
+    return bool(seen)
+
+
 def make_realtime_simulator(diagram, realtime_rate: float = 1.0, freeze_gc: bool = True):
     """A Simulator paced at ``realtime_rate`` (1: wall clock), as hardware mode needs.
 

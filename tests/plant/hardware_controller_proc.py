@@ -19,19 +19,15 @@ def main(url: str, duration: float) -> None:
     from pydrake.systems.primitives import LogVectorOutput
 
     from hardware_rig import ramp_source
-    from plant.hardware_station import HardwareConfig, build_hardware_station, make_realtime_simulator
+    from plant.hardware_station import (HardwareConfig, build_hardware_station, make_realtime_simulator,
+                                        wait_for_status)
 
-    import time
 
     from pydrake.lcm import DrakeLcm
 
     config = HardwareConfig(lcm_url=url)
     lcm = DrakeLcm(url)
-    seen = []
-    lcm.Subscribe(config.status_channel, seen.append)  # wait for the emulator to be up
-    deadline = time.monotonic() + 30.0
-    while not seen and time.monotonic() < deadline:
-        lcm.HandleSubscriptions(100)
+    seen = wait_for_status(lcm, config.status_channel, 30.0)  # the emulator is up
     station = build_hardware_station(config, lcm=lcm)
     builder = DiagramBuilder()
     hw = builder.AddSystem(station.diagram)
