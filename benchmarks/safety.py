@@ -11,6 +11,9 @@ one warm-started OSQP solve on a persistent problem); the numbers are
 - ``osqp_solve_us``: OSQP's own solve time; ``tick_us``: the whole tick (force model included);
 - ``fallback_fraction``: ticks that held the last command.
 
+``qp_settings`` records the QP's settings (``safety_qp.qp.QpSettings``, the horizon aside) and
+``load_average_end`` the load after the run (other work on the machine inflates the times).
+
 A ``stress`` section repeats this on unstructured random instances (random gains, forces and
 proposals every tick: no warm start to speak of). Run: ``python benchmarks/safety.py [--ticks N]``.
 """
@@ -18,6 +21,7 @@ proposals every tick: no warm start to speak of). Run: ``python benchmarks/safet
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -158,8 +162,13 @@ def main(argv=None) -> dict:
               "goal_us": {"H1_p99": 100, "H10_p99": 1000}}
     for H in (1, 10):
         core = SafetyCore(layout, limits, horizon=H, kinematics=kinematics)
+        if "qp_settings" not in report:
+            settings = dataclasses.asdict(core.qp.settings)
+            settings.pop("horizon")
+            report["qp_settings"] = json.loads(json.dumps(settings, default=lambda v: np.asarray(v).tolist()))
         report[f"H{H}"] = realistic(core, layout, args.ticks, args.seed)
         report[f"H{H}"]["stress"] = stress(core, max(500, args.ticks // 3), args.seed + 1)
+    report["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
     print(json.dumps(report, indent=2))
     return report
 

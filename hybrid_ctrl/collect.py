@@ -7,9 +7,10 @@ on the order they finish. The first successful attempt is kept (the paper keeps 
 trials only); ``keep_failed`` keeps the last attempt of a slot that never succeeded, marked
 ``success = False`` (for tests and debugging).
 
-**Crash safety.** Workers (spawned processes) only simulate; the parent writes. Each finished
-trial becomes its own single-trial demos file ``<out>.parts/<object>__<kkkk>.h5`` (temp file +
-fsync + os.replace). At the end, and on any exception or Ctrl-C, the parent merges ``<out>``
+**Crash safety.** Each finished trial becomes its own single-trial demos file
+``<out>.parts/<object>__<kkkk>.h5`` (temp file + fsync + os.replace), written by the worker
+(a spawned process) that simulated it, so compression runs in parallel and no trial is
+pickled through a pipe; only the parent merges. At the end, and on any exception or Ctrl-C, the parent merges ``<out>``
 and the shards into a temp file and os.replace's it over ``<out>``, then deletes the merged
 shards. A kill at any moment leaves ``<out>`` either absent or the previous complete file,
 and every shard complete; a rerun counts the trials in ``<out>`` and in the shards as done.
@@ -137,8 +138,15 @@ def _worker_init() -> None:
 
 
 def _run_job(args) -> tuple:
-    scenario, obj, k = args[:3]
-    return obj, k, run_slot(*args)
+    """One slot, its shard written where it was simulated (in parallel, no 16 MB trial through
+    the pipe); the parent gets the outcome only."""
+    scenario, obj, k, max_attempts, keep_failed, episode_fn, out, header = args
+    reply = run_slot(scenario, obj, k, max_attempts, keep_failed, episode_fn)
+    trial = reply.pop("trial")
+    if trial is not None:
+        write_demos(_shard_path(out, trial_id(obj, k)), header, [trial])
+    reply["stored"] = trial is not None
+    return obj, k, reply
 
 
 def _shard_dir(out: Path) -> Path:
@@ -229,20 +237,19 @@ def collect(cfg: CollectConfig, episode_fn: Optional[Callable] = None) -> Collec
         tid = trial_id(obj, k)
         if reply.get("failed"):
             result.failed.append(tid)
-        if reply["trial"] is not None:
-            write_demos(_shard_path(out, tid), header, [reply["trial"]])
+        if reply["stored"]:
             result.collected.append(tid)
         bar.set_postfix(stored=len(result.collected), failed=len(result.failed), refresh=False)
         bar.update(1)
 
     try:
+        args = [(scenario, o, k, cfg.max_attempts, cfg.keep_failed, episode_fn, out, header) for o, k in jobs]
         if cfg.workers == 1 or len(jobs) <= 1:
-            for obj, k in jobs:
-                record(obj, k, run_slot(scenario, obj, k, cfg.max_attempts, cfg.keep_failed, episode_fn))
+            for job in args:
+                record(*_run_job(job))
         else:
             pool = multiprocessing.get_context("spawn").Pool(cfg.workers, initializer=_worker_init)
             try:
-                args = [(scenario, o, k, cfg.max_attempts, cfg.keep_failed, episode_fn) for o, k in jobs]
                 for obj, k, reply in pool.imap_unordered(_run_job, args):
                     record(obj, k, reply)
                 pool.close()

@@ -40,7 +40,7 @@ from hybrid_ctrl import __version__
 from learned_prior.demos import (FINGER_FORCE_NAMES, RATE_HZ, Header, Trial, open_demos,
                                  trial_id, write_demos)
 from plant.allegro_figures import JOINT_NAMES
-from plant.config import ConfigError
+from plant.config import ConfigError, parse_yaml
 from plant.joint_order import JointOrder, available_joint_orders, joint_order
 
 POSE_COLUMNS = ("object_qw", "object_qx", "object_qy", "object_qz", "object_x", "object_y", "object_z")
@@ -55,9 +55,7 @@ def load_joint_order(spec: str) -> JointOrder:
     if not path.is_file():
         raise ConfigError(spec, "joint-order", f"neither a built-in order ({', '.join(available_joint_orders())}) "
                                                f"nor a file")
-    import yaml
-
-    doc = yaml.safe_load(path.read_text())
+    doc = parse_yaml(path.read_text())
     if isinstance(doc, str):
         doc = doc.replace(",", " ").split()
     names = [str(n).strip() for n in (doc or [])]

@@ -8,12 +8,25 @@ side, at the object's mid-height where the world x line through each finger meet
 object's cross-section (so a yawed object is met where its faces are), each sphere
 ``squeeze`` metres inside the surface (the PD error that makes the grip force; chosen from the
 labels by :func:`grip_plan`); the lift raises the same pinch until the object's top is
-``palm_clearance`` below the palm. Joint targets are interpolated linearly between the
-keyframes (``open -> pre-pinch -> pinch -> lift -> final``) and sampled at the control
-period. ``power_wrap`` (off by default) ends with index, middle and ring wrapped alike.
+``palm_clearance`` below the palm, the final keyframe ``power_pull`` further (into the palm).
+
+Boxes (yaw up to +-30 degrees) get two more rules, each from a measured failure: the tips
+press ``box_pinch_height`` x half-height above the centre (at mid-height a flat box's far face
+was out of the index's reach, and a box pinched above its centre hangs below the pinch) and
+each ``face_margin`` inside the ends of its face (on the corner a tip slid off and the box
+rolled). Two more are available, off by default because they measured worse over the training
+boxes: the thumb at its own height (``box_thumb_height``) and opposite the fingers along the
+face normal instead of world x (``thumb_on_normal``). The thumb starts tucked high under the
+palm (``open_thumb``) and comes down through a waypoint ``thumb_raise`` above its pre-pinch
+point: from the old low open posture it swept across the desk into the near end of a long
+yawed box.
+
+Joint targets are interpolated linearly between the keyframes (``open -> thumb waypoint ->
+pre-pinch -> pinch -> lift -> final``) and sampled at the control period. ``power_wrap``
+(off by default) ends with index, middle and ring wrapped alike.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Dict, List, Tuple
 
 import numpy as np
@@ -26,6 +39,7 @@ from plant.objects import ObjectSpec
 TIP_RADIUS = fig.link("link_3_tip").size[0]
 _PALM = fig.link("palm_link")
 PALM_PAD_DEPTH = _PALM.origin[0] + _PALM.size[0] / 2  # palm pad surface below the hand root (m)
+OPEN_THUMB = (0.9, 1.1, 1.28, 1.6)  # rad, thumb joints 12-15 of the open posture
 
 
 @dataclass
@@ -41,14 +55,23 @@ class ScriptedGraspConfig:
     squeeze_slippery_extra: float = 0.001  # m
     approach: float = 0.03  # m, extra opening before the pinch
     palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
-    power_pull: float = -0.003  # m, tips pull the object up onto the palm in the power grasp
+    power_pull: float = 0.004  # m, tips pull the object up onto the palm in the power grasp
     power_wrap: bool = False  # end with index, middle and ring wrapped alike around the object
     ring_for_heavy_or_slippery: bool = False  # add the ring finger for heavy or slippery objects
     thumb_y_offset: float = 0.0  # m, thumb contact beside the fingers' mean
     index_y: float = 0.025  # m, index contact beside the object centre (world y)
     middle_y: float = -0.015  # m
     hover: float = 0.0  # m, tips this far above the object before they descend beside it
+    hover_thumb_only: bool = False  # only the thumb hovers (it swings in from the side; the fingers do not)
+    thumb_back: float = 0.0  # m, at t_hover the thumb waits this much farther toward the wrist ...
+    thumb_raise: float = 0.04  # m, ... and this much higher than its pre-pinch point (0, 0: no waypoint)
     thumb_support_deg: float = 0.0  # the thumb moves this far under the object's side to lift
+    box_pinch_height: float = 0.4  # the fingers meet a box this fraction of its half-height above the centre
+    box_thumb_height: float = 0.4  # the thumb meets a box this fraction of its half-height above the centre
+    thumb_on_normal: bool = False  # on a yawed box the thumb opposes the fingers along the face normal
+    face_margin: float = 0.012  # m, on boxes each tip stays this far inside the ends of the face it presses
+    idle_finger: List[float] = field(default_factory=lambda: [0.0, 0.1, 0.1, 0.1])  # rad, an unused finger in the lift
+    open_thumb: List[float] = field(default_factory=lambda: list(OPEN_THUMB))  # rad, thumb joints 12-15 when open
     t_open: float = 0.5  # s, keyframe times
     t_hover: float = 1.2
     t_pre: float = 1.8
@@ -122,12 +145,12 @@ def footprint_x_span(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, y: float) -
     return (p_WO[0] + (-B - r) / (2 * A), p_WO[0] + (-B + r) / (2 * A))
 
 
-def open_posture() -> np.ndarray:
+def open_posture(thumb=OPEN_THUMB) -> np.ndarray:
     """Fingers slightly flexed, thumb rotated under the palm, clear of the desk."""
     q = np.zeros(16)
     for f in range(3):
         q[4 * f + 1: 4 * f + 4] = (0.1, 0.1, 0.1)
-    q[12:16] = (0.9, 0.2, 0.2, 0.2)
+    q[12:16] = thumb
     return q
 
 
@@ -143,25 +166,68 @@ def _kinematic_hand(hand_height: float):
     return plant, model, HandIndexing(plant, model)
 
 
+def box_face_y_range(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, far: bool) -> Tuple[float, float]:
+    """World-y extent of the box's vertical face whose outward normal points most along +x
+    (``far``: the fingers' face) or -x (the thumb's face), for yaw ``yaw`` (rad).
+
+    Face k has the outward normal at angle theta_k = yaw + k pi/2, its centre h_k from the box's
+    centre along that normal and half-length L_k along the face; its ends lie at world y
+    ``c_y + h_k sin(theta_k) +- L_k |cos(theta_k)|``."""
+    a, b = _footprint_half_lengths(spec)
+    faces = [(yaw + k * np.pi / 2, (a, b, a, b)[k], (b, a, b, a)[k]) for k in range(4)]
+    theta, h, half = max(faces, key=lambda f: np.cos(f[0]) if far else -np.cos(f[0]))
+    centre = p_WO[1] + h * np.sin(theta)
+    return centre - half * abs(np.cos(theta)), centre + half * abs(np.cos(theta))
+
+
+def box_far_face_normal(spec: ObjectSpec, yaw: float) -> Tuple[float, float]:
+    """(angle of the fingers' face normal from world +x (rad), distance to the opposite face)."""
+    a, b = _footprint_half_lengths(spec)
+    faces = [(yaw + k * np.pi / 2, 2 * (a, b, a, b)[k]) for k in range(4)]
+    theta, depth = max(faces, key=lambda f: np.cos(f[0]))
+    return float(np.arctan2(np.sin(theta), np.cos(theta))), depth
+
+
+def _clip_inside(y: float, lo: float, hi: float) -> float:
+    return float(np.clip(y, lo, hi)) if hi > lo else 0.5 * (lo + hi)
+
+
 def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan, squeeze: float,
-                  raise_by: float = 0.0, thumb_below_deg: float = 0.0, hover: float = 0.0) -> Dict[str, np.ndarray]:
+                  raise_by: float = 0.0, thumb_below_deg: float = 0.0, hover: float = 0.0,
+                  hover_thumb_only: bool = False,
+                  box_pinch_height: float = 0.0, face_margin: float = 0.0,
+                  box_thumb_height: float = 0.0, thumb_on_normal: bool = False) -> Dict[str, np.ndarray]:
     """World positions of the tip sphere centres: thumb on the wrist side, fingers on the
     finger side, at mid-height, each ``squeeze`` inside the surface, raised by ``raise_by``.
 
     ``thumb_below_deg`` moves the thumb's contact down the object's side by that angle (on
     round shapes along the surface, on boxes down the flat face), so it pushes up and in;
     ``hover`` lifts every tip to that height above the object's top (the approach from above).
+    On boxes the fingers press ``box_pinch_height`` x half-height above the centre (they reach
+    farther higher up, and a box hangs below its pinch) and the thumb ``box_thumb_height`` x
+    half-height (low enough that its distal link clears the top edge of a flat box), each tip ``face_margin`` inside the ends
+    of its face (:func:`box_face_y_range`).
     """
-    z = p_WO[2] + raise_by
+    z = p_WO[2] + raise_by + (box_pinch_height * spec.half_height if spec.shape == "box" else 0.0)
     targets = {}
-    for tip, dy in plan.finger_y.items():
-        y = p_WO[1] + dy
+    finger_ys = {tip: p_WO[1] + dy for tip, dy in plan.finger_y.items()}
+    thumb_y = p_WO[1] + plan.thumb_y
+    if spec.shape == "box" and face_margin > 0:  # keep the tips on the faces they press, off the corners
+        lo, hi = box_face_y_range(spec, p_WO, yaw, far=True)
+        finger_ys = {tip: _clip_inside(y, lo + face_margin, hi - face_margin) for tip, y in finger_ys.items()}
+        lo, hi = box_face_y_range(spec, p_WO, yaw, far=False)
+        shift = plan.thumb_y - float(np.mean(list(plan.finger_y.values())))
+        if thumb_on_normal:  # opposite the fingers along the face normal, not along world x
+            theta, depth = box_far_face_normal(spec, yaw)
+            shift -= depth * np.sin(theta)
+        thumb_y = _clip_inside(float(np.mean(list(finger_ys.values()))) + shift, lo + face_margin, hi - face_margin)
+    for tip, y in finger_ys.items():
         targets[tip] = np.array([footprint_x_span(spec, p_WO, yaw, y)[1] + TIP_RADIUS - squeeze, y, z])
-    y = p_WO[1] + plan.thumb_y
+    y = thumb_y
     x_near = footprint_x_span(spec, p_WO, yaw, y)[0]
     a = np.radians(thumb_below_deg)
     if spec.shape == "box":
-        dx, dz = TIP_RADIUS - squeeze, -spec.half_height * np.sin(a)
+        dx, dz = TIP_RADIUS - squeeze, spec.half_height * (box_thumb_height - box_pinch_height - np.sin(a))
         targets[THUMB_TIP] = np.array([x_near - dx, y, z + dz])
     else:
         reach = p_WO[0] - x_near + TIP_RADIUS - squeeze  # centre to tip-sphere centre
@@ -169,22 +235,24 @@ def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan
         targets[THUMB_TIP] = np.array([p_WO[0] - reach * np.cos(a), y, z - vertical * np.sin(a)])
     if hover > 0:
         top = p_WO[2] + spec.half_height + TIP_RADIUS + hover
-        for p in targets.values():
-            p[2] = top
+        for tip, p in targets.items():
+            if tip == THUMB_TIP or not hover_thumb_only:
+                p[2] = top
     return targets
 
 
 def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.ndarray,
                  tolerance: float = 0.002) -> Tuple[np.ndarray, bool]:
-    """Joint angles placing the named tip frames at ``targets`` (within ``tolerance``)."""
+    """Joint angles placing the named tip frames at ``targets`` (within ``tolerance``; a target
+    given as a ``(lower, upper)`` pair of corners is a box instead)."""
     from pydrake.multibody.inverse_kinematics import InverseKinematics
     from pydrake.solvers import Solve
 
     ik = InverseKinematics(plant)
     q = ik.q()
     for name, p in targets.items():
-        ik.AddPositionConstraint(plant.GetFrameByName(name), np.zeros(3), plant.world_frame(),
-                                 p - tolerance, p + tolerance)
+        lo, hi = (p[0], p[1]) if isinstance(p, tuple) else (p - tolerance, p + tolerance)
+        ik.AddPositionConstraint(plant.GetFrameByName(name), np.zeros(3), plant.world_frame(), lo, hi)
     seed = np.zeros(plant.num_positions())
     seed[indexing.q_index] = q_seed
     ik.prog().AddQuadraticErrorCost(np.eye(len(seed)) * 0.1, seed, q)
@@ -201,24 +269,41 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
     plant, _, indexing = _kinematic_hand(hand_height)
     yaw = np.radians(yaw_deg)
     plan = grip_plan(spec, c)
-    q_open = open_posture()
+    q_open = open_posture(c.open_thumb)
     palm_z = hand_height - PALM_PAD_DEPTH
     lift = max(0.0, palm_z - c.palm_clearance - spec.half_height - p_WO[2])
-    q_pinch, s1 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze), q_open)
-    q_pre, s2 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, -c.approach), q_pinch)
+    def targets(*args, **kwargs):
+        return pinch_targets(*args, box_pinch_height=c.box_pinch_height, face_margin=c.face_margin,
+                             box_thumb_height=c.box_thumb_height, thumb_on_normal=c.thumb_on_normal, **kwargs)
+
+    q_pinch, s1 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze), q_open)
+    q_pre, s2 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach), q_pinch)
     q_hover = q_pre.copy()
-    if c.hover > 0:
-        q_hover, _ = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, -c.approach,
-                                                                 hover=c.hover), q_pre, tolerance=0.01)
-    q_lift, s3 = solve_tip_ik(plant, indexing, pinch_targets(spec, p_WO, yaw, plan, plan.squeeze, lift,
-                                                             c.thumb_support_deg), q_pinch)
-    q_power, s4 = solve_tip_ik(plant, indexing, pinch_targets(
+    if c.thumb_back > 0 or c.thumb_raise > 0:  # the thumb swings in behind its pre-pinch point
+        waypoint = targets(spec, p_WO, yaw, plan, -c.approach)
+        pre = waypoint[THUMB_TIP]  # above and behind the pre-pinch point, never in front of it
+        waypoint[THUMB_TIP] = (pre + [-c.thumb_back - 0.005, -0.005, 0.5 * c.thumb_raise],
+                               pre + [0.0, 0.005, c.thumb_raise])
+        seed = q_pre.copy()
+        seed[12:16] = c.open_thumb  # from the tucked side: the IK's local minimum is the right one
+        q_hover, _ = solve_tip_ik(plant, indexing, waypoint, seed, tolerance=0.005)
+    elif c.hover > 0:
+        q_hover, _ = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach, hover=c.hover,
+                                                           hover_thumb_only=c.hover_thumb_only),
+                                  q_pre, tolerance=0.01)
+    q_lift, s3 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze, lift,
+                                                       c.thumb_support_deg), q_pinch)
+    q_power, s4 = solve_tip_ik(plant, indexing, targets(
         spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull, c.thumb_support_deg), q_lift)
     used = {int(name.split("_")[1]) // 4 for name in plan.finger_y}
-    for q in (q_hover, q_pre, q_pinch, q_lift, q_power):  # fingers without a target stay open
+    for q in (q_hover, q_pre, q_pinch):  # fingers without a target stay open ...
         for f in range(3):
             if f not in used:
                 q[4 * f: 4 * f + 4] = q_open[4 * f: 4 * f + 4]
+    for q in (q_lift, q_power):  # ... and make way for the object coming up to the palm
+        for f in range(3):
+            if f not in used:
+                q[4 * f: 4 * f + 4] = c.idle_finger
     if c.power_wrap:
         # Power grasp: index, middle and ring take the middle finger's flexion with no
         # abduction, so their tips form a line across the hand that squares the object up

@@ -32,13 +32,18 @@ paper-384 layout the FC input is therefore 384 x 112 + 16 + 6 = 43,030 (models I
 weights (1.38 GB in fp32) and model I 352 M parameters in all. Sizes follow the layout's N
 (xela-368: 368 x 112 + 22).
 
-**Graph layer.** :class:`DenseGCNConv` is PyG's ``GCNConv`` computed with a dense normalised
-adjacency, ``A_hat @ (X @ W^T) + b``, batched over (B, N, C); it equals PyG's output to 1e-5
-(tested). At N = 384 on a CPU it beats PyG's scatter-based message passing (six layers,
-batch 1: 0.83 vs 2.06 ms on two quiet cores per the measured-figures file; 1.3 vs 1.6 ms on
-one loaded core in ``benchmarks/models.py``); it is bound by the dense 384 x 384 products
-(64 MFLOP for the six layers), so a sparse CSR ``A_hat`` would be the next step (2.7x
-faster in a quick check, but torch's CSR support is still beta).
+**Graph layer.** :class:`DenseGCNConv` is PyG's ``GCNConv`` computed with a normalised
+adjacency matrix, ``A_hat @ (X @ W^T) + b``, batched over (B, N, C); it equals PyG's output to
+1e-5 (tested). ``A_hat`` is kept dense (the ``adjacency`` buffer, what training
+differentiates through); when autograd is off on a CPU (``torch.inference_mode()`` or
+``torch.no_grad()``: the policy's tick, validation) the layers multiply by the same matrix in
+CSR form instead (1,750 non-zeros of 147,456 at N = 384; built from the buffer and cached),
+the same sums over each node's neighbours without the zeros (equal to the dense result in
+float32 in the checks made). Each CSR product is about 8x faster than the dense 384 x 384 one;
+the six layers at batch 1 take about half the time (0.64 vs 1.17 ms p50 on two loaded cores,
+``python benchmarks/policy.py``), what is left being mostly the ``X @ W^T`` transforms (26
+MFLOP). PyG's scatter-based message passing was slower than the dense form here (six layers,
+batch 1: 2.06 vs 0.83 ms on two quiet cores).
 
 **Normalisation.** Inputs and the target are standardised inside the model with buffers
 (``tactile_mean/std`` per channel (3,), ``joints_mean/std`` and ``target_mean/std`` per joint
@@ -57,6 +62,7 @@ one for a layout; :func:`count_parameters` counts a config's parameters without 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -160,7 +166,8 @@ class DenseGCNConv(nn.Module):
 
     Shapes:
         - x: (B, N, C_in) or (N, C_in)
-        - adj: (N, N), shared by the batch
+        - adj: (N, N), shared by the batch: dense, or a sparse CSR tensor (same result, no
+          autograd through ``adj``)
         - output: (B, N, C_out) or (N, C_out)
     """
 
@@ -179,11 +186,23 @@ class DenseGCNConv(nn.Module):
             nn.init.zeros_(self.bias)
 
     def forward(self, x: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
-        out = torch.matmul(adj, torch.matmul(x, self.weight.t()))
+        h = torch.matmul(x, self.weight.t())
+        out = _propagate_sparse(adj, h) if adj.layout == torch.sparse_csr else torch.matmul(adj, h)
         return out + self.bias if self.bias is not None else out
 
     def extra_repr(self) -> str:
         return f"{self.in_channels}, {self.out_channels}"
+
+
+def _propagate_sparse(adj: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    """``adj @ h`` for a sparse CSR ``adj`` (N, N) and h (N, C) or (B, N, C)."""
+    if h.dim() == 2:
+        return torch.mm(adj, h)
+    b, n, c = h.shape
+    if b == 1:
+        return torch.mm(adj, h[0]).unsqueeze(0)
+    out = torch.mm(adj, h.transpose(0, 1).reshape(n, b * c))  # every sample's columns side by side
+    return out.reshape(n, b, c).transpose(0, 1)
 
 
 def _mlp(sizes: Sequence[int]) -> nn.Sequential:
@@ -250,10 +269,42 @@ class TactileJointModel(nn.Module):
         if not self.config.gcn:
             raise ValueError(f"{self.config.name} has no graph layers")
         stop = range(len(self.convs))[layer] + 1
+        adjacency = self.propagation_adjacency()
         h = (tactile - self.tactile_mean) / self.tactile_std
         for conv in self.convs[:stop]:
-            h = torch.relu(conv(h, self.adjacency))
+            h = torch.relu(conv(h, adjacency))
         return h
+
+    def propagation_adjacency(self) -> torch.Tensor:
+        """The ``A_hat`` the graph layers multiply by: the dense ``adjacency`` buffer, or, with
+        autograd off on a CPU, the same matrix as a sparse CSR tensor (see the module docstring).
+
+        The CSR copy is cached and rebuilt when the buffer is replaced, moved, cast or written
+        to (``load_state_dict``); a buffer made under ``inference_mode`` (it has no version
+        counter) is used dense. The cache is not part of the state dict, a copy or a pickle."""
+        adj = self.adjacency
+        if torch.is_grad_enabled() or adj.device.type != "cpu" or adj.layout != torch.strided:
+            return adj
+        try:
+            version = adj._version
+        except RuntimeError:  # an inference tensor
+            return adj
+        cache = self.__dict__.get("_csr_cache")
+        if cache is None or cache[0] is not adj or cache[1] != version:
+            with warnings.catch_warnings():  # "sparse CSR tensor support is in beta state"
+                warnings.simplefilter("ignore", UserWarning)
+                csr = adj.detach().to_sparse_csr()
+                if adj.numel() < 2**31:  # int32 indices: what MKL takes, no conversion per product
+                    csr = torch.sparse_csr_tensor(csr.crow_indices().int(), csr.col_indices().int(),
+                                                  csr.values(), tuple(adj.shape))
+                cache = (adj, version, csr)
+            self.__dict__["_csr_cache"] = cache
+        return cache[2]
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_csr_cache", None)  # derived; a CSR tensor does not deep-copy
+        return state
 
     def forward_normalized(self, tactile: torch.Tensor, joints: torch.Tensor,
                            labels: Optional[torch.Tensor] = None) -> torch.Tensor:

@@ -89,13 +89,12 @@ def resolve_device(name: str) -> torch.device:
 
 def layout_from_demos(demos):
     """The skin layout of a demo file, rebuilt from its stored YAML (fingerprint checked)."""
-    import yaml
-
+    from plant.config import parse_yaml
     from plant.skin_layout import load_layout, parse_layout
 
     header = demos.header
     if header.layout_yaml:
-        layout = parse_layout(yaml.safe_load(header.layout_yaml), f"{demos.path}:/layout/yaml")
+        layout = parse_layout(parse_yaml(header.layout_yaml), f"{demos.path}:/layout/yaml")
     else:
         layout = load_layout(header.layout_name, check_surface=False)
     if layout.fingerprint != header.layout_fingerprint:

@@ -25,12 +25,20 @@ class ConfigError(ValueError):
         super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
 
 
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml: ~10x faster on a skin layout
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML text to plain data with the safe loader (libyaml's when installed)."""
+    return yaml.load(text, Loader=_SAFE_LOADER)
+
+
 def read_yaml(path: Path | str) -> Any:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(str(path), "", "no such file")
     try:
-        return yaml.safe_load(path.read_text())
+        return parse_yaml(path.read_text())
     except yaml.YAMLError as error:
         raise ConfigError(str(path), "", f"not valid YAML: {error}") from error
 

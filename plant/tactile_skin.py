@@ -10,8 +10,17 @@ Gaussian spread of the silicone layer. For a contact at point ``p`` (body frame)
 so ``sum_k f_k = f`` exactly: the force on each body is conserved. Contacts farther than
 ``r_cut`` from every taxel of the body (the back of a link, a gap between patches) are not
 sensed; their force is reported on the ``unsensed_force`` output. Point contacts contribute
-one point each; a hydroelastic contact surface is split by face, in proportion to pressure x
-area, before the spread. A taxel reads its force in its own frame as
+one point each. A hydroelastic contact surface larger than ``face_detail_area`` is split by
+face, in proportion to pressure x area, before the spread; a smaller one (a fingertip patch:
+< 1 cm^2 by default) is one point at its area centroid whose spread is widened by the patch's
+own extent, the variance of a uniform disc of area A added per axis:
+
+    sigma_m^2 = sigma^2 + A / (4 pi)
+
+(the convolution of the patch with the kernel has that variance). Its force and centroid are
+exact, its shape is taken as round; the reason is cost: Drake exposes polygon surfaces face by
+face, ~2 us of Python per face, which made the skin cost ~20 % of the step time; a small patch
+costs 3 calls in all. ``face_detail_area = 0`` splits every surface by face. A taxel reads its force in its own frame as
 ``(s1, s2, f_n) = (f_k . t1, f_k . t2, -f_k . n)``: shear along t1, t2 and the pressing normal
 force (positive when pushed into the skin), newtons.
 """
@@ -33,6 +42,7 @@ class SkinConfig:
 
     rate: float = 100.0  # Hz
     sigma: float = 0.003  # m, spread of a contact over neighbouring taxels
+    face_detail_area: float = 1e-4  # m^2, contact surfaces above this are split face by face (0: all)
     cutoff: float = 0.0075  # m, beyond this distance from every taxel a contact is not sensed
     noise_std: float = 0.0  # N, white noise per axis and sample
     bias_std: float = 0.0  # N, constant offset per axis drawn once per run
@@ -41,16 +51,21 @@ class SkinConfig:
 
 
 def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: np.ndarray,
-                       sigma: float, cutoff: float, point_body: np.ndarray | None = None,
-                       taxel_body: np.ndarray | None = None) -> Tuple[np.ndarray, np.ndarray]:
+                       sigma, cutoff: float, point_body: np.ndarray | None = None,
+                       taxel_body: np.ndarray | None = None,
+                       taxel_sq_norms: np.ndarray | None = None) -> Tuple[np.ndarray, np.ndarray]:
     """Split forces (M,3) at points (M,3) over taxels (K,3), all in body frames.
 
     With ``point_body`` (M,) and ``taxel_body`` (K,) a contact only reaches taxels of its own
-    body. Returns (taxel forces (K,3), mask (M,) of the contacts no taxel sensed).
+    body. ``sigma`` is one width or one per
+    point (M,). ``taxel_sq_norms`` (K,) may hold
+    ``|p_k|^2`` precomputed. Returns (taxel forces (K,3), mask (M,) of the contacts no taxel sensed).
     """
-    d2 = ((points * points).sum(1)[:, None] + (taxel_positions * taxel_positions).sum(1)[None, :]
-          - 2.0 * points @ taxel_positions.T)  # (M, K) squared distances
-    w = np.exp(d2 * (-0.5 / (sigma * sigma)))
+    if taxel_sq_norms is None:
+        taxel_sq_norms = (taxel_positions * taxel_positions).sum(1)
+    d2 = (points * points).sum(1)[:, None] + taxel_sq_norms[None, :] - 2.0 * points @ taxel_positions.T  # (M, K)
+    scale = -0.5 / np.square(np.asarray(sigma, dtype=float))
+    w = np.exp(d2 * (scale if scale.ndim == 0 else scale[:, None]))
     far = d2 >= cutoff * cutoff
     if point_body is not None:
         far |= point_body[:, None] != taxel_body[None, :]
@@ -100,6 +115,7 @@ class TactileSkin(LeafSystem):
         for b, taxels in self._body_taxels.items():
             self._taxel_slot[taxels] = self._body_slot[b]
         self._slot_taxels = [self._body_taxels[b] for b in self._body_order]
+        self._sq_norms = (layout.positions * layout.positions).sum(1)
         self._body_of_geometry = {
             geometry: index for index in self._body_order
             for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
@@ -109,13 +125,13 @@ class TactileSkin(LeafSystem):
         self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
         self._poses = self.DeclareAbstractInputPort(
             "body_poses", plant.get_body_poses_output_port().Allocate())
-        self._state = self.DeclareDiscreteState(n + 3 * len(self._body_order))
+        self._tactile_state = self.DeclareDiscreteState(n)
+        self._unsensed_state = self.DeclareDiscreteState(3 * len(self._body_order))
         period = 1.0 / self._config.rate
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("tactile", BasicVector(n), self._output_tactile,
-                                     {self.xd_ticket()})
-        self.DeclareVectorOutputPort("unsensed_force", BasicVector(3 * len(self._body_order)),
-                                     self._output_unsensed, {self.xd_ticket()})
+        # state output ports: the sample is copied out in C++, no Python call per evaluation
+        self.DeclareStateOutputPort("tactile", self._tactile_state)
+        self.DeclareStateOutputPort("unsensed_force", self._unsensed_state)
 
     @property
     def layout(self):
@@ -123,48 +139,64 @@ class TactileSkin(LeafSystem):
 
     # ------------------------------------------------------------------ contact gathering
     def _gather(self, results: ContactResults):
-        """Contacts on skinned bodies: world points (M,3), forces on the body (M,3), body slot (M,)."""
-        points, forces, slots = [], [], []
+        """Contacts on skinned bodies as lists of chunks: world points (M,3), forces on the body
+        (M,3), spread widths (M,) and the body slot of each chunk."""
+        points, forces, widths, slots = [], [], [], []
         slot_of = self._body_slot
+        sigma, detail = self._config.sigma, self._config.face_detail_area
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
             f_B = np.asarray(info.contact_force())  # on body B
             for body, f in ((int(info.bodyA_index()), -f_B), (int(info.bodyB_index()), f_B)):
-                if body in slot_of:
+                slot = slot_of.get(body)
+                if slot is not None:
                     points.append(np.asarray(info.contact_point()).reshape(1, 3))
                     forces.append(f.reshape(1, 3))
-                    slots.append(np.array([slot_of[body]]))
+                    widths.append(np.array([sigma]))
+                    slots.append(slot)
+        body_of_geometry = self._body_of_geometry
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
-            body_A = self._body_of_geometry.get(surface.id_M())
-            body_B = self._body_of_geometry.get(surface.id_N())
+            body_A = body_of_geometry.get(surface.id_M())
+            body_B = body_of_geometry.get(surface.id_N())
             if body_A is None and body_B is None:  # e.g. object on the desk
                 continue
-            centroids, weights = _face_centroids_and_weights(surface)
-            if weights.sum() <= 0:
-                continue
-            share = (weights / weights.sum())[:, None]
             f_A = np.asarray(info.F_Ac_W().translational())
-            for body, f in ((body_A, f_A), (body_B, -f_A)):
+            area = surface.total_area()
+            if area <= detail:  # one point, widened by the patch (module docstring)
+                where = np.asarray(surface.centroid()).reshape(1, 3)
+                share = f_A.reshape(1, 3)
+                width = np.array([np.sqrt(sigma * sigma + area / (4.0 * np.pi))])
+            else:
+                where, weights = _face_centroids_and_weights(surface)
+                total = weights.sum()
+                if total <= 0:
+                    continue
+                share = weights[:, None] * (f_A / total)
+                width = np.full(len(where), sigma)
+            for body, f in ((body_A, share), (body_B, -share)):
                 if body is not None:
-                    points.append(centroids)
-                    forces.append(share * f)
-                    slots.append(np.full(len(centroids), slot_of[body]))
-        if not points:
-            return None
-        return np.vstack(points), np.vstack(forces), np.concatenate(slots)
+                    points.append(where)
+                    forces.append(f)
+                    widths.append(width)
+                    slots.append(slot_of[body])
+        return points, forces, widths, slots
 
     # ------------------------------------------------------------------ events
     def compute(self, results: ContactResults, poses) -> Tuple[np.ndarray, np.ndarray]:
-        """(tactile readings (N,3), unsensed forces (bodies,3) in the world frame)."""
+        """(tactile readings (N,3), unsensed forces (bodies,3) in the world frame).
+
+        Contacts go to their body's frame and are spread (:func:`spread_over_taxels`, one call)
+        over the taxels of the touched bodies, each reaching only its own body's taxels."""
         readings = np.zeros((self._layout.num_taxels, 3))
         unsensed = np.zeros((len(self._body_order), 3))
-        gathered = self._gather(results)
-        if gathered is None:
+        points, forces, widths, slots = self._gather(results)
+        if not points:
             return readings, unsensed
-        points_W, forces_W, slot = gathered
-        present = sorted(set(slot.tolist()))
+        points_W, forces_W, width = np.concatenate(points), np.concatenate(forces), np.concatenate(widths)
+        slot = np.repeat(slots, [len(p) for p in points])
+        present = sorted(set(slots))
         R_BW = np.empty((len(present), 3, 3))
         p_WB = np.empty((len(present), 3))
         row = np.empty(len(self._body_order), dtype=int)
@@ -175,9 +207,9 @@ class TactileSkin(LeafSystem):
         points_B = np.matmul(R_BW[r], (points_W - p_WB[r])[:, :, None])[:, :, 0]
         forces_B = np.matmul(R_BW[r], forces_W[:, :, None])[:, :, 0]
         taxels = np.concatenate([self._slot_taxels[k] for k in present])  # the touched bodies' taxels
-        taxel_forces, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[taxels],
-                                                self._config.sigma, self._config.cutoff, slot,
-                                                self._taxel_slot[taxels])
+        taxel_forces, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[taxels], width,
+                                                self._config.cutoff, slot, self._taxel_slot[taxels],
+                                                self._sq_norms[taxels])
         readings[taxels] = to_taxel_frames(taxel_forces, self._frames[taxels])
         if lost.any():
             np.add.at(unsensed, slot[lost], forces_W[lost])
@@ -193,13 +225,8 @@ class TactileSkin(LeafSystem):
                 values = values + self._rng.normal(0.0, c.noise_std, values.shape)
             if c.saturation > 0:
                 values = np.clip(values, -c.saturation, c.saturation)
-        discrete_state.set_value(np.concatenate([values, unsensed.reshape(-1)]))
-
-    def _output_tactile(self, context, output):
-        output.SetFromVector(context.get_discrete_state_vector().value()[: self._layout.num_values])
-
-    def _output_unsensed(self, context, output):
-        output.SetFromVector(context.get_discrete_state_vector().value()[self._layout.num_values:])
+        discrete_state.set_value(self._tactile_state, values)
+        discrete_state.set_value(self._unsensed_state, unsensed.reshape(-1))
 
 
 def _face_centroids_and_weights(surface) -> Tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,10 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
 2. labels -> class key -> limits row (with the object's overrides); a finite but invalid label
    vector (both of a pair, not 0/1) uses the ``default`` row and reports class index -1;
 3. force model at the measured joint angles, around the last command (the command in force
-   when the skin was read);
+   when the skin was read); 3b. (``servo_lag``) the predicted force of holding that command adds
+   the part of the servo error that has not yet become force (:meth:`SafetyCore.servo_lag_force`):
+   without it a finger still closing in on a clamped command kept pressing harder after the
+   clamp (measured: 1.9x the total limit on the sponge);
 4. the per-finger bound is ``min(finger_max, taxel_max / largest taxel share)``; the minimum
    grip engages only once the hand already presses with ``min_grip_engage * min_grip`` (an
    object is held), so an approaching finger is not pushed into a first touch;
@@ -54,7 +57,8 @@ class SafetyCore:
 
     def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, horizon: int = 1,
                  kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 2.0,
-                 min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None):
+                 min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
+                 servo_lag: bool = True):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -66,6 +70,7 @@ class SafetyCore:
                                        rate_limit=float(max_joint_speed) * float(control_period))
         self.qp = SafetyQp(self.lower, self.upper, settings)
         self.min_grip_engage = float(min_grip_engage)
+        self.servo_lag = bool(servo_lag)
         self._rows = {}
 
     def row_for(self, labels: np.ndarray):
@@ -82,6 +87,23 @@ class SafetyCore:
             if len(self._rows) < 64:
                 self._rows[cache_key] = hit
         return hit
+
+    def servo_lag_force(self, forces: ForceLinearisation, q: np.ndarray, last: np.ndarray) -> np.ndarray:
+        r"""(4,) N the finger forces still have to rise by if ``last`` is held (step 3b).
+
+        At rest under its PD servo a touching finger satisfies :math:`K_p (q_{cmd} - q) = a_i F_i`
+        (:mod:`safety_qp.force_model`), so with the hand still moving toward the command the
+        part :math:`\ell_i = (q_{cmd} - q) - K_p^{-1} a_i F_i` of the servo error has not yet
+        turned into force; it will add :math:`g_i^T \ell_i` once the finger settles. Only a rise
+        counts (a finger still closing in); a negative lag, or the links' own weight in the
+        servo error, never lowers the prediction below the force measured now."""
+        kp = self.force_model.kp
+        lag = np.zeros(4)
+        for i in np.flatnonzero(forces.in_contact):
+            j = slice(4 * i, 4 * i + 4)
+            a = forces.gain[i] / forces.k_eff[i]
+            lag[i] = forces.gain[i] @ ((last[j] - q[j]) - a * forces.force[i] / kp[j])
+        return np.maximum(lag, 0.0)
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         q = np.nan_to_num(np.asarray(q, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
@@ -102,7 +124,8 @@ class SafetyCore:
         with np.errstate(divide="ignore"):
             taxel_bound = np.where(forces.in_contact, self.limits.taxel_max / forces.share, np.inf)
         grip = row.min_grip if (row.min_grip > 0 and forces.total >= self.min_grip_engage * row.min_grip) else 0.0
-        bounds = ForceBounds(gain=forces.gain, hold=forces.force, palm=forces.palm,
+        hold = forces.force + self.servo_lag_force(forces, q, last) if self.servo_lag else forces.force
+        bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm,
                              finger_max=np.minimum(row.finger_max, taxel_bound), total_max=row.total_max,
                              min_grip=grip)
         result = self.qp.solve(proposal, last, bounds)

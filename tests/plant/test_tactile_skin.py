@@ -12,7 +12,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.common.value import AbstractValue
 
-from plant.hand_model import HandIndexing, add_hand
+from plant.hand_model import MODEL_NAME, HandIndexing, add_hand
 from plant.skin_layout import load_layout
 from plant.tactile_skin import SkinConfig, TactileSkin, from_taxel_frames, spread_over_taxels
 
@@ -65,9 +65,13 @@ def _settle(simulator, seconds=0.6):
     return context
 
 
-@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
-def test_taxel_forces_sum_to_the_known_press_force(contact_model):
-    simulator, plant, skin, layout, _ = _pad_up_scene(contact_model)
+BY_FACE = SkinConfig(face_detail_area=0.0)  # every hydroelastic surface split face by face
+
+
+@pytest.mark.parametrize("contact_model, skin_config", [("point", None), ("hydroelastic_with_fallback", None),
+                                                        ("hydroelastic_with_fallback", BY_FACE)])
+def test_taxel_forces_sum_to_the_known_press_force(contact_model, skin_config):
+    simulator, plant, skin, layout, _ = _pad_up_scene(contact_model, skin_config=skin_config)
     context = _settle(simulator)
     readings = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(context)).reshape(-1, 3)
     expected = MASS * 9.81 + PUSH_DOWN
@@ -81,10 +85,11 @@ def test_taxel_forces_sum_to_the_known_press_force(contact_model):
     np.testing.assert_allclose(X_WP.rotation().multiply(f_B), [0, 0, -expected], atol=0.03 * expected)
 
 
-@pytest.mark.parametrize("contact_model", ["point", "hydroelastic_with_fallback"])
-def test_a_tangential_push_shows_up_as_shear_not_normal_force(contact_model):
+@pytest.mark.parametrize("contact_model, skin_config", [("point", None), ("hydroelastic_with_fallback", None),
+                                                        ("hydroelastic_with_fallback", BY_FACE)])
+def test_a_tangential_push_shows_up_as_shear_not_normal_force(contact_model, skin_config):
     push = 0.6
-    simulator, plant, skin, layout, _ = _pad_up_scene(contact_model, tangential=push)
+    simulator, plant, skin, layout, _ = _pad_up_scene(contact_model, tangential=push, skin_config=skin_config)
     context = _settle(simulator)
     readings = skin.get_output_port(0).Eval(skin.GetMyContextFromRoot(context)).reshape(-1, 3)
     palm = layout.bodies == "palm_link"
@@ -93,6 +98,23 @@ def test_a_tangential_push_shows_up_as_shear_not_normal_force(contact_model):
     shear_world_x = -readings[palm, 0].sum()
     assert shear_world_x == pytest.approx(push, rel=0.03)
     assert abs(readings[palm, 1].sum()) < 0.03 * push
+
+
+def test_a_small_patch_as_one_widened_point_reads_like_the_patch_split_by_face():
+    simulator, plant, skin, layout, _ = _pad_up_scene("hydroelastic_with_fallback")
+    context = _settle(simulator)
+    skin_context = skin.GetMyContextFromRoot(context)
+    results = skin.GetInputPort("contact_results").Eval(skin_context)
+    poses = skin.GetInputPort("body_poses").Eval(skin_context)
+    (area,) = [results.hydroelastic_contact_info(i).contact_surface().total_area()
+               for i in range(results.num_hydroelastic_contacts())]
+    assert 0 < area < SkinConfig().face_detail_area  # the default takes the one-point path here
+    by_face = TactileSkin(plant, layout, BY_FACE, plant.GetModelInstanceByName(MODEL_NAME))
+    one_point, _ = skin.compute(results, poses)
+    faces, _ = by_face.compute(results, poses)
+    np.testing.assert_allclose(one_point.sum(0), faces.sum(0), atol=1e-9)  # same force, same body
+    assert np.linalg.norm(one_point - faces) < 0.25 * np.linalg.norm(faces)
+    assert (one_point[:, 2] > 1e-3).sum() >= 4  # still spread over neighbouring taxels
 
 
 def test_readings_are_sampled_at_the_skin_rate():

@@ -33,3 +33,22 @@ def test_fast_path_matches_the_public_interface(joint_limits):
             assert a.ok == b.ok and a.status == b.status
             np.testing.assert_allclose(a.command, b.command, atol=1e-9)
             assert a.iterations == b.iterations
+
+
+def test_staged_tolerances_give_the_tight_solution(joint_limits):
+    """ADMM to 1e-3 and 1e-4 with polishing first (the default) ends where a single tight
+    solve does: a polished solution is only kept when its residuals show it exact."""
+    lower, upper = joint_limits
+    for horizon in (1, 4):
+        staged = SafetyQp(lower, upper, QpSettings(horizon=horizon))
+        assert len(staged._stages) == 3
+        tight = SafetyQp(lower, upper, QpSettings(horizon=horizon, polish_eps=(), eps_abs=1e-8, eps_rel=1e-8,
+                                                  max_iter=100_000))
+        assert len(tight._stages) == 1
+        rng = np.random.default_rng(10 + horizon)
+        worst = 0.0
+        for proposal, q_prev, force in _instances(rng, lower, upper, 150):
+            a, b = staged.solve(proposal, q_prev, force), tight.solve(proposal, q_prev, force)
+            assert a.ok and b.ok, (a.status, b.status)
+            worst = max(worst, float(np.max(np.abs(a.trajectory - b.trajectory))))
+        assert worst < 1e-6, worst

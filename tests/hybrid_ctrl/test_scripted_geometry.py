@@ -1,0 +1,56 @@
+"""The demonstrator's box placement rules: faces, margins and the thumb on the face normal."""
+import numpy as np
+import pytest
+
+from hybrid_ctrl.scripted import (THUMB_TIP, ScriptedGraspConfig, box_face_y_range, box_far_face_normal, grip_plan,
+                                  pinch_targets)
+from plant.objects import load_catalog
+
+
+@pytest.fixture(scope="module")
+def purse():
+    return load_catalog().get("purse")  # box 60 x 100 x 30 mm
+
+
+def _corners(spec, centre, yaw):
+    a, b = spec.dims[0] / 2, spec.dims[1] / 2
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.array([[a, b], [a, -b], [-a, b], [-a, -b]])
+    return centre[:2] + local @ np.array([[c, s], [-s, c]])
+
+
+@pytest.mark.parametrize("yaw_deg", [-30.0, -12.0, 0.0, 17.0, 30.0])
+def test_face_ranges_are_the_ends_of_the_far_and_near_faces(purse, yaw_deg):
+    centre = np.array([0.1, 0.004, purse.half_height])
+    yaw = np.radians(yaw_deg)
+    corners = _corners(purse, centre, yaw)
+    far = corners[np.argsort(corners[:, 0])[-2:]]  # the two corners farthest along +x
+    near = corners[np.argsort(corners[:, 0])[:2]]
+    np.testing.assert_allclose(box_face_y_range(purse, centre, yaw, far=True), np.sort(far[:, 1]), atol=1e-12)
+    np.testing.assert_allclose(box_face_y_range(purse, centre, yaw, far=False), np.sort(near[:, 1]), atol=1e-12)
+    theta, depth = box_far_face_normal(purse, yaw)
+    assert theta == pytest.approx(yaw) and depth == pytest.approx(purse.dims[0])
+
+
+@pytest.mark.parametrize("yaw_deg", [-28.0, 18.0])
+def test_tips_stay_on_their_faces_and_the_thumb_opposes_the_fingers_along_the_normal(purse, yaw_deg):
+    config = ScriptedGraspConfig()
+    centre = np.array([0.09, 0.005, purse.half_height])
+    yaw = np.radians(yaw_deg)
+    plan = grip_plan(purse, config)
+    targets = pinch_targets(purse, centre, yaw, plan, plan.squeeze, box_pinch_height=config.box_pinch_height,
+                            face_margin=config.face_margin, box_thumb_height=config.box_thumb_height,
+                            thumb_on_normal=True)
+    lo, hi = box_face_y_range(purse, centre, yaw, far=True)
+    fingers = [p for tip, p in targets.items() if tip != THUMB_TIP]
+    for p in fingers:
+        assert lo + config.face_margin - 1e-12 <= p[1] <= hi - config.face_margin + 1e-12
+        assert p[2] == pytest.approx(centre[2] + config.box_pinch_height * purse.half_height)
+    thumb = targets[THUMB_TIP]
+    assert thumb[2] == pytest.approx(centre[2] + config.box_thumb_height * purse.half_height)
+    # the line from the thumb to the fingers' centroid runs along the face normal (yaw)
+    mean_y = np.mean([p[1] for p in fingers])
+    assert mean_y - thumb[1] == pytest.approx(purse.dims[0] * np.sin(yaw), abs=1e-9)
+    # and without the rule the thumb sits straight across in world x
+    plain = pinch_targets(purse, centre, yaw, plan, plan.squeeze, face_margin=config.face_margin)
+    assert plain[THUMB_TIP][1] == pytest.approx(np.mean([p[1] for t, p in plain.items() if t != THUMB_TIP]))
