@@ -1,7 +1,7 @@
 """``hybrid-ctrl train``: train a learned-prior model on demonstrations.
 
     hybrid-ctrl train --model NAME --data demos.h5 --epochs N --out DIR [--lr 1e-5]
-                      [--batch 100] [--no-labels] [--seed S] [--resume]
+                      [--batch 100] [--target q_measured|q_commanded] [--no-labels] [--seed S] [--resume]
                       [--device auto|cpu|cuda] [--threads K] [--no-progress]
 
 Models: model-i, model-ii, model-iii, model-iv (the paper's Table I) and gcn-compact.
@@ -27,6 +27,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default="runs/train", help="output folder: metrics.csv, best.pt, last.pt")
     p.add_argument("--lr", type=float, default=1e-5, help="Adam learning rate (paper: 1e-5)")
     p.add_argument("--batch", type=int, default=100, help="batch size, training and validation (paper: 100)")
+    p.add_argument("--target", default="q_measured", choices=("q_measured", "q_commanded"),
+                   help="the joint signal 10 steps ahead to learn: measured (the paper's) or the "
+                        "demonstrator's commanded targets, which hold the squeeze that makes the grip")
     p.add_argument("--no-labels", dest="use_labels", action="store_false",
                    help="the no-label ablation: drop the 6 property labels from the inputs")
     p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and the train/validation split")
@@ -46,7 +49,7 @@ def run(args) -> int:
     cfg = TrainConfig(model=args.model, data=args.data, out=args.out, epochs=args.epochs, lr=args.lr,
                       batch=args.batch, use_labels=args.use_labels, seed=args.seed, resume=args.resume,
                       device=args.device, progress=args.progress, threads=args.threads,
-                      preprocess=PreprocessConfig(seed=args.seed))
+                      preprocess=PreprocessConfig(seed=args.seed, target_source=args.target))
     try:
         summary = train(cfg)
     except (DemoFormatError, CheckpointError, ValueError, KeyError) as error:
