@@ -62,7 +62,6 @@ class ScriptedGraspConfig:
     index_y: float = 0.025  # m, index contact beside the object centre (world y)
     middle_y: float = -0.015  # m
     hover: float = 0.0  # m, tips this far above the object before they descend beside it
-    hover_thumb_only: bool = False  # only the thumb hovers (it swings in from the side; the fingers do not)
     thumb_back: float = 0.0  # m, at t_hover the thumb waits this much farther toward the wrist ...
     thumb_raise: float = 0.04  # m, ... and this much higher than its pre-pinch point (0, 0: no waypoint)
     thumb_support_deg: float = 0.0  # the thumb moves this far under the object's side to lift
@@ -70,7 +69,6 @@ class ScriptedGraspConfig:
     box_thumb_height: float = 0.4  # the thumb meets a box this fraction of its half-height above the centre
     thumb_on_normal: bool = False  # on a yawed box the thumb opposes the fingers along the face normal
     face_margin: float = 0.012  # m, on boxes each tip stays this far inside the ends of the face it presses
-    idle_finger: List[float] = field(default_factory=lambda: [0.0, 0.1, 0.1, 0.1])  # rad, an unused finger in the lift
     open_thumb: List[float] = field(default_factory=lambda: list(OPEN_THUMB))  # rad, thumb joints 12-15 when open
     t_open: float = 0.5  # s, keyframe times
     t_hover: float = 1.2
@@ -194,7 +192,6 @@ def _clip_inside(y: float, lo: float, hi: float) -> float:
 
 def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan, squeeze: float,
                   raise_by: float = 0.0, thumb_below_deg: float = 0.0, hover: float = 0.0,
-                  hover_thumb_only: bool = False,
                   box_pinch_height: float = 0.0, face_margin: float = 0.0,
                   box_thumb_height: float = 0.0, thumb_on_normal: bool = False) -> Dict[str, np.ndarray]:
     """World positions of the tip sphere centres: thumb on the wrist side, fingers on the
@@ -235,9 +232,8 @@ def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan
         targets[THUMB_TIP] = np.array([p_WO[0] - reach * np.cos(a), y, z - vertical * np.sin(a)])
     if hover > 0:
         top = p_WO[2] + spec.half_height + TIP_RADIUS + hover
-        for tip, p in targets.items():
-            if tip == THUMB_TIP or not hover_thumb_only:
-                p[2] = top
+        for p in targets.values():
+            p[2] = top
     return targets
 
 
@@ -288,22 +284,17 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
         seed[12:16] = c.open_thumb  # from the tucked side: the IK's local minimum is the right one
         q_hover, _ = solve_tip_ik(plant, indexing, waypoint, seed, tolerance=0.005)
     elif c.hover > 0:
-        q_hover, _ = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach, hover=c.hover,
-                                                           hover_thumb_only=c.hover_thumb_only),
+        q_hover, _ = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach, hover=c.hover),
                                   q_pre, tolerance=0.01)
     q_lift, s3 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze, lift,
                                                        c.thumb_support_deg), q_pinch)
     q_power, s4 = solve_tip_ik(plant, indexing, targets(
         spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull, c.thumb_support_deg), q_lift)
     used = {int(name.split("_")[1]) // 4 for name in plan.finger_y}
-    for q in (q_hover, q_pre, q_pinch):  # fingers without a target stay open ...
+    for q in (q_hover, q_pre, q_pinch, q_lift, q_power):  # fingers without a target stay open
         for f in range(3):
             if f not in used:
                 q[4 * f: 4 * f + 4] = q_open[4 * f: 4 * f + 4]
-    for q in (q_lift, q_power):  # ... and make way for the object coming up to the palm
-        for f in range(3):
-            if f not in used:
-                q[4 * f: 4 * f + 4] = c.idle_finger
     if c.power_wrap:
         # Power grasp: index, middle and ring take the middle finger's flexion with no
         # abduction, so their tips form a line across the hand that squares the object up
