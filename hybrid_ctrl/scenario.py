@@ -48,12 +48,15 @@ class SafetyConfig:
     ``limits``: a limits YAML (empty: the shipped ``safety_qp/data/limits.yaml``).
     ``labels_override``: label names the filter is told instead of the object's, one of each
     pair (e.g. ``[heavy, hard, slippery]``: the wrong-label test); the filter then uses that
-    label row alone, without the object's per-name overrides. Empty: the object's labels."""
+    label row alone, without the object's per-name overrides. Empty: the object's labels.
+    ``contact_memory``: seconds a finger the skin stops reading is still predicted from its last
+    reading (``safety_qp.filter``, step 3c); 0: off."""
 
     enabled: bool = False
     horizon: int = 1
     limits: str = ""
     labels_override: List[str] = field(default_factory=list)
+    contact_memory: float = 1.0
 
 
 @dataclass
@@ -152,12 +155,24 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if scenario.controller_labels_override:
         labels_from_names(scenario.controller_labels_override, source, "controller_labels_override")
     _validate_hardware(scenario, source)
+    _validate_scripted(scenario.scripted, source)
     return scenario
+
+
+def _validate_scripted(scripted: ScriptedGraspConfig, source: str) -> None:
+    from plant.objects import SHAPES
+
+    for k, shape in enumerate(scripted.power_wrap_shapes):
+        if shape not in SHAPES:
+            raise ConfigError(source, f"scripted.power_wrap_shapes[{k}]",
+                              f"expected one of {', '.join(SHAPES)}, got {shape!r}")
 
 
 def _validate_safety(safety: SafetyConfig, source: str) -> None:
     if safety.horizon < 1:
         raise ConfigError(source, "safety.horizon", f"expected an integer >= 1, got {safety.horizon!r}")
+    if not safety.contact_memory >= 0:
+        raise ConfigError(source, "safety.contact_memory", f"expected seconds >= 0, got {safety.contact_memory!r}")
     if safety.labels_override:
         labels_from_names(safety.labels_override, source, "safety.labels_override")
     if safety.limits:

@@ -22,8 +22,11 @@ point: from the old low open posture it swept across the desk into the near end 
 yawed box.
 
 Joint targets are interpolated linearly between the keyframes (``open -> thumb waypoint ->
-pre-pinch -> pinch -> lift -> final``) and sampled at the control period. ``power_wrap``
-(off by default) ends with index, middle and ring wrapped alike.
+pre-pinch -> pinch -> lift -> final``) and sampled at the control period. Boxes
+(``power_wrap_shapes``) end with index, middle and ring wrapped alike, which squares the box up
+against the palm: without it the purse at x -9 mm, yaw +18 deg ended tilted 17.6 deg (its thumb
+holds with the unskinned side of its distal link and the index loses the face near the palm);
+on the mango (an ellipsoid) the wrap cost 3 of 10 trials, so round shapes keep the pinch.
 """
 
 from dataclasses import dataclass, field
@@ -56,7 +59,7 @@ class ScriptedGraspConfig:
     approach: float = 0.03  # m, extra opening before the pinch
     palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
     power_pull: float = 0.004  # m, tips pull the object up onto the palm in the power grasp
-    power_wrap: bool = False  # end with index, middle and ring wrapped alike around the object
+    power_wrap_shapes: List[str] = field(default_factory=lambda: ["box"])  # these end with index, middle, ring wrapped alike
     ring_for_heavy_or_slippery: bool = False  # add the ring finger for heavy or slippery objects
     thumb_y_offset: float = 0.0  # m, thumb contact beside the fingers' mean
     index_y: float = 0.025  # m, index contact beside the object centre (world y)
@@ -295,7 +298,7 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
         for f in range(3):
             if f not in used:
                 q[4 * f: 4 * f + 4] = q_open[4 * f: 4 * f + 4]
-    if c.power_wrap:
+    if spec.shape in c.power_wrap_shapes:
         # Power grasp: index, middle and ring take the middle finger's flexion with no
         # abduction, so their tips form a line across the hand that squares the object up
         # against the palm.

@@ -1,4 +1,4 @@
-"""One tick of the safety filter on plain arrays: labels -> limits, skin -> force model -> QP.
+r"""One tick of the safety filter on plain arrays: labels -> limits, skin -> force model -> QP.
 
 :class:`SafetyCore` is what :class:`safety_qp.system.SafetyFilter` runs at every control tick,
 usable without Drake's systems framework (tests, benchmarks, the real hand's loop):
@@ -11,6 +11,19 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
    the part of the servo error that has not yet become force (:meth:`SafetyCore.servo_lag_force`):
    without it a finger still closing in on a clamped command kept pressing harder after the
    clamp (measured: 1.9x the total limit on the sponge);
+3c. (``contact_memory``) a finger the skin no longer reads keeps its last linearisation for
+   ``contact_memory`` seconds (:meth:`SafetyCore.remember`): its force at a command x is
+   predicted as :math:`\hat F_i = F^{mem}_i + g^{mem}_i{}^T (x - q^{mem})` from the force and
+   gain of its last reading and the command then in force. The QP leaves it free (its force is
+   not measured, so it takes no share of the total); its step :math:`\delta` is then scaled
+   back toward the last command so that it may open freely but press only into what the
+   limits leave: :math:`\hat F_i(q_{last} + \lambda\delta) \le \max(\hat F_i(q_{last}),
+   b_i)`, :math:`b_i = \min(U_i, T - \hat F_{rest})` (scaling toward the held command keeps
+   every joint, rate and other finger's bound: the finger's rows are its own). Without it,
+   measured on the purse: the thumb's contact slid onto its unskinned link side, its reading
+   fell to 0 while its command was clamped 0.3 rad short of the proposal, the filter released
+   it within 0.1 s and the squeeze it added through the object took the index and middle to
+   1.6x the total limit;
 4. the per-finger bound is ``min(finger_max, taxel_max / largest taxel share)``; the minimum
    grip engages only once the hand already presses with ``min_grip_engage * min_grip`` (an
    object is held), so an approaching finger is not pushed into a first touch;
@@ -45,6 +58,18 @@ class TickResult:
     class_index: int  # ALL_KEYS index of the limits row, -1: invalid labels (default used)
     qp: Optional[QpResult] = None
     forces: Optional[ForceLinearisation] = None
+    memory: Optional[np.ndarray] = None  # (4, MEMORY_WIDTH) the contact memory after this tick
+    remembered: int = 0  # fingers predicted from memory this tick
+
+
+MEMORY_WIDTH = 10  # per finger: age (s; inf: none), force (N), gain (4, N/rad), command (4, rad)
+
+
+def empty_memory() -> np.ndarray:
+    """A contact memory with no finger remembered."""
+    memory = np.zeros((4, MEMORY_WIDTH))
+    memory[:, 0] = np.inf
+    return memory
 
 
 class SafetyCore:
@@ -58,7 +83,7 @@ class SafetyCore:
     def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, horizon: int = 1,
                  kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 2.0,
                  min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
-                 servo_lag: bool = True):
+                 servo_lag: bool = True, contact_memory: float = 1.0):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -71,6 +96,10 @@ class SafetyCore:
         self.qp = SafetyQp(self.lower, self.upper, settings)
         self.min_grip_engage = float(min_grip_engage)
         self.servo_lag = bool(servo_lag)
+        self.control_period = float(control_period)
+        self.contact_memory = float(contact_memory)
+        if not self.contact_memory >= 0:
+            raise ValueError(f"contact_memory: expected seconds >= 0, got {contact_memory}")
         self._rows = {}
 
     def row_for(self, labels: np.ndarray):
@@ -105,11 +134,36 @@ class SafetyCore:
             lag[i] = forces.gain[i] @ ((last[j] - q[j]) - a * forces.force[i] / kp[j])
         return np.maximum(lag, 0.0)
 
+    def remember(self, memory: np.ndarray, forces: ForceLinearisation, hold: np.ndarray, last: np.ndarray):
+        r"""Step 3c: ``(memory after this tick, remembered)``.
+
+        Fingers in contact refresh their entry (age 0, the hold force, the gain, ``last``);
+        the others age by a control period and, while younger than ``contact_memory``, are
+        listed in ``remembered`` as ``(finger, c_i, g_i)`` with :math:`c_i = F^{mem}_i +
+        g^{mem}_i{}^T (q_{last} - q^{mem})` their predicted force at the last command."""
+        new = np.array(memory, dtype=float, copy=True)
+        remembered = []
+        for i in range(4):
+            j = slice(4 * i, 4 * i + 4)
+            if forces.in_contact[i]:
+                new[i, 0], new[i, 1], new[i, 2:6], new[i, 6:10] = 0.0, hold[i], forces.gain[i], last[j]
+                continue
+            age = new[i, 0] + self.control_period
+            if not (age <= self.contact_memory + 1e-9 and np.isfinite(new[i, 1:]).all()):
+                new[i, 0] = np.inf
+                continue
+            new[i, 0] = age
+            g = new[i, 2:6].copy()
+            remembered.append((i, float(new[i, 1] + g @ (last[j] - new[i, 6:10])), g))
+        return new, remembered
+
     def clip(self, q: np.ndarray) -> np.ndarray:
         q = np.nan_to_num(np.asarray(q, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
         return np.clip(q, self.lower, self.upper)
 
-    def step(self, proposal, state, tactile, labels, last_command) -> TickResult:
+    def step(self, proposal, state, tactile, labels, last_command, memory: Optional[np.ndarray] = None) -> TickResult:
+        """One tick. ``memory`` (4, ``MEMORY_WIDTH``) is the contact memory the last tick
+        returned (None: none kept, step 3c off); the result carries the new one."""
         last = self.clip(last_command)
         proposal = np.asarray(proposal, dtype=float).reshape(-1)
         q = np.asarray(state, dtype=float).reshape(-1)[:NJ]
@@ -119,15 +173,43 @@ class SafetyCore:
         row, index = self.row_for(labels) if labels_ok else (self.limits.row(DEFAULT_KEY, self.object_name), -1)
         if not (labels_ok and np.isfinite(proposal).all() and np.isfinite(q).all()
                 and np.isfinite(tactile).all()):
-            return TickResult(last, STATUS_NONFINITE, True, False, math.nan, row.total_max, index)
+            kept = None if memory is None else np.array(memory, dtype=float, copy=True)
+            return TickResult(last, STATUS_NONFINITE, True, False, math.nan, row.total_max, index, memory=kept)
         forces = self.force_model.linearise(q, tactile, row.contact_stiffness)
         with np.errstate(divide="ignore"):
             taxel_bound = np.where(forces.in_contact, self.limits.taxel_max / forces.share, np.inf)
         grip = row.min_grip if (row.min_grip > 0 and forces.total >= self.min_grip_engage * row.min_grip) else 0.0
         hold = forces.force + self.servo_lag_force(forces, q, last) if self.servo_lag else forces.force
-        bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm,
-                             finger_max=np.minimum(row.finger_max, taxel_bound), total_max=row.total_max,
-                             min_grip=grip)
+        remembered, new_memory = [], None
+        if memory is not None:
+            new_memory, remembered = self.remember(memory, forces, hold, last)
+        finger_max = np.minimum(row.finger_max, taxel_bound)
+        bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm, finger_max=finger_max,
+                             total_max=row.total_max, min_grip=grip)
         result = self.qp.solve(proposal, last, bounds)
-        return TickResult(result.command, result.status, not result.ok, result.clamped, result.total_force,
-                          row.total_max, index, result, forces)
+        command, total, clamped = result.command, result.total_force, result.clamped
+        if remembered and result.ok:
+            command, total, scaled = self._scale_remembered(command, last, remembered, finger_max,
+                                                            row.total_max, total)
+            clamped = clamped or scaled
+        return TickResult(command, result.status, not result.ok, clamped, total, row.total_max, index, result,
+                          forces, new_memory, len(remembered))
+
+    def _scale_remembered(self, command, last, remembered, finger_max, total_max, total):
+        r"""Scale each remembered finger's step :math:`\delta = x_i - q_{last,i}` by
+        :math:`\lambda \in [0, 1]` so that :math:`c_i + \lambda g_i^T \delta \le \max(c_i,
+        b_i)`, :math:`b_i = \min(U_i, T - \hat F_{rest}) - m` (``force_margin`` m): opening is
+        free, pressing takes only what the finger and total limits leave."""
+        command = command.copy()
+        margin = self.qp.settings.force_margin
+        scaled = False
+        for i, c, g in remembered:
+            j = slice(4 * i, 4 * i + 4)
+            step = command[j] - last[j]
+            bound = min(float(finger_max[i]), total_max - total) - margin
+            rise = float(g @ step)
+            if rise > 0.0 and c + rise > bound:
+                command[j] = last[j] + step * max(0.0, (bound - c) / rise)
+                scaled = True
+            total += max(0.0, c + float(g @ (command[j] - last[j])))
+        return command, total, scaled

@@ -25,7 +25,9 @@ Output ports (both read the discrete state, so neither depends directly on an in
   8 ``default``), -1 invalid labels (the default row is used).
 
 A periodic discrete update at ``control_period`` runs one :class:`safety_qp.filter.SafetyCore`
-tick. The last command, the status and the fallback count live in the Context; the persistent
+tick. The last command, the status, the fallback count and the contact memory (step 3c of
+:mod:`safety_qp.filter`: per finger its last force, gain and command, for ``contact_memory``
+seconds after the skin stops reading it) live in the Context; the persistent
 OSQP problem (and its warm start) and the kinematics context are caches inside the system, so
 one SafetyFilter serves one simulation at a time. At initialisation the command is the
 measured q clipped to the joint limits (``initial_command`` if the state is not finite).
@@ -38,7 +40,7 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from safety_qp.filter import SafetyCore
+from safety_qp.filter import MEMORY_WIDTH, SafetyCore, empty_memory
 from safety_qp.limits import LimitsTable, load_limits
 from safety_qp.qp import STATUS_NOT_RUN, QpSettings
 
@@ -55,12 +57,13 @@ class SafetyFilter(LeafSystem):
     def __init__(self, layout, limits: Optional[LimitsTable] = None, object_name: Optional[str] = None,
                  horizon: int = 1, kp: float = 3.0, control_period: float = 0.01,
                  max_joint_speed: float = 2.0, qp_settings: Optional[QpSettings] = None,
-                 initial_command: Optional[np.ndarray] = None, kinematics=None):
+                 initial_command: Optional[np.ndarray] = None, kinematics=None,
+                 contact_memory: float = 1.0):
         super().__init__()
         self.core = SafetyCore(layout, limits if limits is not None else load_limits(), object_name,
                                horizon=horizon, kp=kp, control_period=control_period,
                                max_joint_speed=max_joint_speed, qp_settings=qp_settings,
-                               kinematics=kinematics)
+                               kinematics=kinematics, contact_memory=contact_memory)
         n = self.core.num_taxels
         self.control_period = float(control_period)
         init = self.core.clip(np.zeros(NJ) if initial_command is None else initial_command)
@@ -77,6 +80,7 @@ class SafetyFilter(LeafSystem):
         status0[STATUS_LIMIT] = np.nan
         status0[STATUS_CLASS] = -1
         self._status_index = self.DeclareDiscreteState(BasicVector(status0))
+        self._memory_index = self.DeclareDiscreteState(BasicVector(empty_memory().ravel()))
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.control_period, 0.0, self._update)
         self.DeclareStateOutputPort("position_command", self._command_index)
@@ -100,9 +104,12 @@ class SafetyFilter(LeafSystem):
             if np.all(np.isfinite(q)):
                 discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(q))
             discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)
+            # the hand was not live: what it touched before is no guide to what it touches now
+            discrete_state.get_mutable_vector(self._memory_index).SetFromVector(empty_memory().ravel())
             return
+        memory = context.get_discrete_state(self._memory_index).get_value().reshape(4, MEMORY_WIDTH)
         tick = self.core.step(self._proposal.Eval(context), self._state.Eval(context),
-                              self._tactile.Eval(context), self._labels.Eval(context), last)
+                              self._tactile.Eval(context), self._labels.Eval(context), last, memory)
         out = np.empty(STATUS_SIZE)
         out[STATUS_SOLVER] = tick.status
         out[STATUS_FALLBACK] = float(tick.fallback)
@@ -113,3 +120,5 @@ class SafetyFilter(LeafSystem):
         out[STATUS_CLASS] = tick.class_index
         discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(tick.command))
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)
+        if tick.memory is not None:
+            discrete_state.get_mutable_vector(self._memory_index).SetFromVector(tick.memory.ravel())

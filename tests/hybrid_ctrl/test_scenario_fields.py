@@ -52,6 +52,8 @@ def test_shipped_hardware_scenario():
     ("safety: {labels_override: [heavy, light, soft, slippery]}\n", "safety.labels_override", "exactly one of each pair"),
     ("safety: {horizon: 0}\n", "safety.horizon", "expected an integer >= 1, got 0"),
     ("safety: {horizon: 1.5}\n", "safety.horizon", "expected an integer, got 1.5"),
+    ("safety: {contact_memory: -0.5}\n", "safety.contact_memory", "expected seconds >= 0, got -0.5"),
+    ("scripted: {power_wrap_shapes: [box, cube]}\n", "scripted.power_wrap_shapes[1]", "got 'cube'"),
     ("safety: {enabled: maybe}\n", "safety.enabled", "expected true or false, got 'maybe'"),
     ("safety: {limits: no_such_limits.yaml}\n", "safety.limits", "no such limits file 'no_such_limits.yaml'"),
     ("safety: {labels: [heavy]}\n", "safety.labels", "unknown key"),

@@ -54,3 +54,20 @@ def test_tips_stay_on_their_faces_and_the_thumb_opposes_the_fingers_along_the_no
     # and without the rule the thumb sits straight across in world x
     plain = pinch_targets(purse, centre, yaw, plan, plan.squeeze, face_margin=config.face_margin)
     assert plain[THUMB_TIP][1] == pytest.approx(np.mean([p[1] for t, p in plain.items() if t != THUMB_TIP]))
+
+
+def test_boxes_end_wrapped_and_round_shapes_keep_the_pinch(purse):
+    from hybrid_ctrl.scripted import scripted_keyframes
+
+    catalog = load_catalog()
+    mango = catalog.get("mango_replica")
+    _, box_knots, _ = scripted_keyframes(purse, np.array([0.09, 0.005, purse.half_height]), 0.13, 18.0)
+    final = box_knots[-1]
+    for f in range(3):  # index, middle and ring: no abduction, the middle finger's flexion
+        assert final[4 * f] == 0.0
+        np.testing.assert_allclose(final[4 * f + 1: 4 * f + 4], final[5:8])
+    _, round_knots, _ = scripted_keyframes(mango, np.array([0.10, 0.0, mango.half_height]), 0.13, 0.0)
+    assert not np.allclose(round_knots[-1][8:12], round_knots[-1][4:8])  # the ring stays open
+    off = ScriptedGraspConfig(power_wrap_shapes=[])
+    _, plain, _ = scripted_keyframes(purse, np.array([0.09, 0.005, purse.half_height]), 0.13, 18.0, off)
+    assert not np.allclose(plain[-1][8:12], final[8:12])
