@@ -48,10 +48,10 @@ RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "compressio
             "safety_limits_row", "controller_labels", "safety_labels")
 
 
-def _base_scenario(limits: Optional[str]):
+def _base_scenario(limits: Optional[str], path: Optional[str] = None):
     from hybrid_ctrl.scenario import load_scenario
 
-    scenario = load_scenario()
+    scenario = load_scenario(path)
     scenario.recording = False
     scenario.meshcat = False
     if limits:
@@ -303,6 +303,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limits", default=None, help="limits YAML (default: safety_qp/data/limits.yaml)")
     parser.add_argument("--objects", default="train")
+    parser.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml), e.g. "
+                                                        "one with safety: {contact_memory: 0}")
     parser.add_argument("--parts", default="ratio,wrong_label,force_model")
     parser.add_argument("--force-model-objects", default="potato_chip_cylinder,plastic_tube,sponge,mayonnaise,"
                                                           "kitchen_paper",
@@ -313,13 +315,15 @@ def main(argv=None) -> dict:
     from plant.objects import load_catalog
 
     parts = {p.strip() for p in args.parts.split(",") if p.strip()}
-    base = _base_scenario(args.limits)
+    base = _base_scenario(args.limits, args.scenario)
     objects = load_catalog().names(args.objects)
     start = time.perf_counter()
     report: Dict = {"benchmark": "safety_closed_loop", "machine": f"{platform.processor() or platform.machine()}, "
                     f"{os.cpu_count()} CPUs", "load_average": [round(x, 2) for x in os.getloadavg()],
                     "trials": args.trials, "seed": args.seed, "workers": args.workers,
-                    "limits": args.limits or "safety_qp/data/limits.yaml", "duration": base.duration}
+                    "limits": args.limits or "safety_qp/data/limits.yaml", "duration": base.duration,
+                    "scenario": args.scenario or "sims/default.yaml",
+                    "contact_memory": base.safety.contact_memory}
     tasks = []
     if "ratio" in parts:
         tasks += closed_loop_tasks(base, objects, args.trials, args.seed)

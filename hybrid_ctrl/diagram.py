@@ -61,6 +61,7 @@ class ControllerHandles:
     initial_positions: np.ndarray  # (16,) the hand's start: the trajectory's first knot (open posture)
     ik_converged: Optional[bool]  # None for the policy (it plans nothing)
     keyframes: Tuple[list, list] = field(default_factory=lambda: ([], []))  # (times, knots)
+    undisturbed: Optional[object] = None  # output port: the demonstrator's command before scripted.command_noise
 
     def status_ports(self) -> Dict[str, object]:
         """The controller half's status outputs to log: ``safety.status``, ``policy.status``."""
@@ -111,7 +112,7 @@ def _check_station(station_diagram, layout) -> None:
 
 
 def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec,
-                   object_pose_xy_yaw: Sequence[float], layout, meshcat=None) -> ControllerHandles:
+                   object_pose_xy_yaw: Sequence[float], layout, meshcat=None, noise_seed: int = 0) -> ControllerHandles:
     """Add the controller half for ``scenario`` to ``builder`` and drive ``station_diagram``.
 
     ``station_diagram``: the station as a system already in ``builder`` (sim or hardware);
@@ -120,8 +121,13 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
     policy); ``layout``: the station's skin layout. Systems added (by name): ``controller``
     (scripted or policy, per ``scenario.controller``), ``labels`` (``controller_labels`` too
     for a policy told other labels than the filter), and with ``scenario.safety.enabled``
-    ``safety_filter`` (plus ``safety_visualizer`` when ``meshcat`` is given)."""
+    ``safety_filter`` (plus ``safety_visualizer`` when ``meshcat`` is given). With
+    ``scenario.scripted.command_noise`` > 0 a ``command_disturbance``
+    (:class:`hybrid_ctrl.disturbance.CommandDisturbance`, seeded by ``noise_seed``) disturbs the
+    demonstrator's command before the filter and the station; ``undisturbed`` is then the
+    demonstrator's own output (what a demonstration records as its command)."""
     _check_station(station_diagram, layout)
+    undisturbed = None
     label_values, limits_object = controller_labels(scenario, spec)
     labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
     if scenario.controller == "policy":
@@ -137,6 +143,16 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         controller = builder.AddNamedSystem("controller",
                                             JointTrajectorySource(times, knots, scenario.control_period))
         proposal = controller.get_output_port()
+        noise = scenario.scripted
+        if noise.command_noise > 0:
+            from hybrid_ctrl.disturbance import CommandDisturbance
+
+            undisturbed = proposal
+            disturbance = builder.AddNamedSystem("command_disturbance", CommandDisturbance(
+                noise.command_noise, noise.command_noise_time, scenario.control_period, scenario.duration,
+                noise_seed))
+            builder.Connect(proposal, disturbance.get_input_port())
+            proposal = disturbance.get_output_port()
     command, safety, visualizer = proposal, None, None
     if scenario.safety.enabled:
         from safety_qp.system import SafetyFilter
@@ -170,7 +186,7 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
             builder.Connect(station_diagram.GetOutputPort("hand.state"), visualizer.GetInputPort("hand.state"))
     builder.Connect(command, station_diagram.GetInputPort("hand.position_command"))
     return ControllerHandles(controller, labels, safety, visualizer, proposal, command, label_values,
-                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots))
+                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots), undisturbed)
 
 
 def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec, layout,

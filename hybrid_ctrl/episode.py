@@ -68,7 +68,9 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     With ``record`` the summary also holds ``trajectory``: arrays sampled at the control
     period (``time`` (T,), ``q_measured`` and ``q_commanded`` (T,16), ``tactile`` (T,3N),
     ``object_pose`` (T,7) as [qw qx qy qz x y z], ``finger_force`` (T,5) total normal force on
-    index, middle, ring, thumb, palm) — not written to summary.json."""
+    index, middle, ring, thumb, palm) — not written to summary.json. With
+    ``scenario.scripted.command_noise`` > 0, ``q_commanded`` is the demonstrator's undisturbed
+    command (noise injection: the label of a demonstration), not the disturbed one the hand got."""
     if scenario.station_type == "hardware":
         from hybrid_ctrl.hardware_run import run_hardware_episode
         return run_hardware_episode(scenario, out_dir, meshcat=meshcat)
@@ -82,11 +84,14 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
 
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)
-    handles = add_controller(builder, station.diagram, scenario, spec, (x, y, yaw), station.layout, meshcat)
+    handles = add_controller(builder, station.diagram, scenario, spec, (x, y, yaw), station.layout, meshcat,
+                             noise_seed=1_000_003 * scenario.randomization.seed + trial)
     knots, ik_ok = [handles.initial_positions], handles.ik_converged
     ports = {p: station.diagram.GetOutputPort(p) for p in
              ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded")}
     ports.update(handles.status_ports())
+    if handles.undisturbed is not None:
+        ports["controller.undisturbed"] = handles.undisturbed
     logs = add_logs(builder, ports, scenario.control_period)
     diagram = builder.Build()
 
@@ -145,7 +150,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         summary["trajectory"] = {
             "time": logs["hand.state"].FindLog(context).sample_times(),
             "q_measured": log("hand.state")[:16].T,
-            "q_commanded": log("hand.position_commanded").T,
+            "q_commanded": log("controller.undisturbed" if handles.undisturbed is not None
+                               else "hand.position_commanded").T,
             "tactile": log("hand.tactile").T,
             "object_pose": obj[:7].T,
             "finger_force": np.stack([tactile[fingers == f, 2, :].sum(0) for f in FINGER_FORCE_ORDER], 1),

@@ -56,7 +56,7 @@ class SafetyConfig:
     horizon: int = 1
     limits: str = ""
     labels_override: List[str] = field(default_factory=list)
-    contact_memory: float = 1.0
+    contact_memory: float = 0.0
 
 
 @dataclass
@@ -162,6 +162,10 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
 def _validate_scripted(scripted: ScriptedGraspConfig, source: str) -> None:
     from plant.objects import SHAPES
 
+    for key in ("command_noise", "command_noise_time"):
+        value = getattr(scripted, key)
+        if not value >= 0:
+            raise ConfigError(source, f"scripted.{key}", f"expected a number >= 0, got {value!r}")
     for k, shape in enumerate(scripted.power_wrap_shapes):
         if shape not in SHAPES:
             raise ConfigError(source, f"scripted.power_wrap_shapes[{k}]",

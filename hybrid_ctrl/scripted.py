@@ -23,10 +23,12 @@ yawed box.
 
 Joint targets are interpolated linearly between the keyframes (``open -> thumb waypoint ->
 pre-pinch -> pinch -> lift -> final``) and sampled at the control period. Boxes
-(``power_wrap_shapes``) end with index, middle and ring wrapped alike, which squares the box up
-against the palm: without it the purse at x -9 mm, yaw +18 deg ended tilted 17.6 deg (its thumb
+(``power_wrap_shapes``) end with the gripping fingers (index and middle) wrapped alike, which
+squares the box up against the palm: without it the purse at x -9 mm, yaw +18 deg ended tilted 17.6 deg (its thumb
 holds with the unskinned side of its distal link and the index loses the face near the palm);
-on the mango (an ellipsoid) the wrap cost 3 of 10 trials, so round shapes keep the pinch.
+on the mango (an ellipsoid) the wrap cost 3 of 10 trials, so round shapes keep the pinch. The
+ring finger stays out of the wrap: wrapping it too pressed the purse 45 % harder (35 against
+24 N peak) and, through the safety filter, left the ring taking 20 N of reaction.
 """
 
 from dataclasses import dataclass, field
@@ -59,7 +61,7 @@ class ScriptedGraspConfig:
     approach: float = 0.03  # m, extra opening before the pinch
     palm_clearance: float = 0.003  # m, object top below the palm surface after the lift
     power_pull: float = 0.004  # m, tips pull the object up onto the palm in the power grasp
-    power_wrap_shapes: List[str] = field(default_factory=lambda: ["box"])  # these end with index, middle, ring wrapped alike
+    power_wrap_shapes: List[str] = field(default_factory=lambda: ["box"])  # these end with the gripping fingers wrapped alike
     ring_for_heavy_or_slippery: bool = False  # add the ring finger for heavy or slippery objects
     thumb_y_offset: float = 0.0  # m, thumb contact beside the fingers' mean
     index_y: float = 0.025  # m, index contact beside the object centre (world y)
@@ -79,6 +81,8 @@ class ScriptedGraspConfig:
     t_pinch: float = 3.0
     t_lift: float = 6.0
     t_power: float = 7.0
+    command_noise: float = 0.0  # rad, std of a disturbance added to the command (hybrid_ctrl.disturbance); 0: none
+    command_noise_time: float = 0.3  # s, its correlation time
 
 
 @dataclass
@@ -299,11 +303,10 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
             if f not in used:
                 q[4 * f: 4 * f + 4] = q_open[4 * f: 4 * f + 4]
     if spec.shape in c.power_wrap_shapes:
-        # Power grasp: index, middle and ring take the middle finger's flexion with no
-        # abduction, so their tips form a line across the hand that squares the object up
-        # against the palm.
+        # Power grasp: the gripping fingers take the middle finger's flexion with no abduction,
+        # so their tips form a line across the hand that squares the object up against the palm.
         flex = q_power[5:8].copy()
-        for f in range(3):
+        for f in sorted(used):
             q_power[4 * f] = 0.0
             q_power[4 * f + 1: 4 * f + 4] = flex
     times = [0.0, c.t_open, c.t_hover, c.t_pre, c.t_pinch, c.t_lift, c.t_power]

@@ -14,7 +14,9 @@ Layout of a file (``format = "hybrid-ctrl-demos"``, ``format_version = 1``)::
     /trials/<object>/<kkkk> one trial (e.g. /trials/sponge/0003, id "sponge/0003")
         time          (T,)      float64  s, from 0, uniform at 1/rate_hz
         q_measured    (T, 16)   float64  rad, joint_0..joint_15 (index, middle, ring, thumb)
-        q_commanded   (T, 16)   float64  rad, same order (= q_measured where none recorded)
+        q_commanded   (T, 16)   float64  rad, same order (= q_measured where none recorded); with
+                                         noise injection (scripted.command_noise) the
+                                         demonstrator's undisturbed command
         tactile       (T, N, 3) float32  N per taxel (s1, s2, f_n): shear t1, shear t2, normal
         labels        (6,)      float64  0/1 in label_names order
         object_pose   (T, 7)    float64  [qw qx qy qz x y z] in the world (identity pose at

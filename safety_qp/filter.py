@@ -23,7 +23,9 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
    measured on the purse: the thumb's contact slid onto its unskinned link side, its reading
    fell to 0 while its command was clamped 0.3 rad short of the proposal, the filter released
    it within 0.1 s and the squeeze it added through the object took the index and middle to
-   1.6x the total limit;
+   1.6x the total limit. Off by default (``contact_memory = 0``): at 1 s it cut the closed-loop
+   benchmark's largest ratio from 1.69 to 1.45 but cost 12.5 points of success (a thumb held
+   back lets a box tilt);
 4. the per-finger bound is ``min(finger_max, taxel_max / largest taxel share)``; the minimum
    grip engages only once the hand already presses with ``min_grip_engage * min_grip`` (an
    object is held), so an approaching finger is not pushed into a first touch;
@@ -83,7 +85,7 @@ class SafetyCore:
     def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, horizon: int = 1,
                  kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 2.0,
                  min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
-                 servo_lag: bool = True, contact_memory: float = 1.0):
+                 servo_lag: bool = True, contact_memory: float = 0.0):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name

@@ -55,27 +55,85 @@ Sparsity is fixed: the gains enter ``A`` at precomputed positions of its CSC dat
 each tick is one ``update(q, l, u, Ax)`` (``Ax`` only when the gains changed) and a
 warm-started ``solve``, made on OSQP's compiled solver object directly where the installed
 ``osqp`` exposes it (its Python wrapper's per-call checks and result namespace cost ~30 us a
-tick; the public methods are the fallback). The per-finger arithmetic is scalar Python: a
-numpy call on a 4-vector costs more than its arithmetic.
+tick; the public methods are the fallback). At H = 1 the per-finger arithmetic is scalar
+Python (a numpy call on a 4-vector costs more than its arithmetic); at H > 1 it is numpy over
+the (H, 4) steps and fingers (the Python loop over the steps cost ~60 us at H = 10).
 
 Solving, in stages (``_run``): ADMM to ``polish_eps = (1e-3, 1e-4)`` in turn, each time
 followed by polishing (the equality QP of the active set the iterate points to); the first
 polished solution whose residuals are below ``polish_accept = 1e-7`` is the exact optimum
 (OSQP projects the polished duals onto the normal cone, so a wrong active set shows in the
 residuals) and is kept. Otherwise ADMM goes on from where it stopped, finally to
-``eps_abs = eps_rel = 1e-5`` (after a failed stage from a cold start with rho reset: a warm
-start whose adapted rho collapsed otherwise stalled to ``max_iter``). 3 % of the realistic
-ticks at H = 1 and 8 % at H = 10 need more than the first stage. With ``force_margin``
+``eps_abs = eps_rel = 1e-6`` (after a failed stage from a cold start with rho reset: a warm
+start whose adapted rho collapsed otherwise stalled to ``max_iter``). With ``force_margin``
 (1 mN) and the post-check below the limits hold exactly either way. ``rho`` starts at 0.1
 (the fewest iterations at p99 with the stages; 0.02 before them) and is reset to it before a
 tick whenever the last solve adapted it (a rho adapted to one tick's problem slowed the next
-one; a reset refactors the KKT matrix, so it is skipped when rho is unchanged). OSQP redoes
-its Ruiz scaling at every ``Ax`` update: 6 iterations instead of 10 cost no more ADMM
-iterations (within +-10 at p99) and cut that update from 74 to 52 us at H = 10 (6 to 4 us at
-H = 1). Termination is checked every 5 iterations. ADMM iterations per tick (all stages,
-p50 / p99) in the benchmark, before the shared row and the stages -> now: realistic H = 1
-30 / 245 -> 10 / 115, H = 10 45 / 365 -> 15 / 165; stress H = 1 70 / 345 -> 30 / 165,
-H = 10 325 / 805 -> 105 / 430.
+one; a reset refactors the KKT matrix, so it is skipped when rho is unchanged). Termination
+is checked every 5 iterations.
+
+OSQP's slack variable is :math:`s_h /` ``slack_scale`` (0.1 N per unit): OSQP's relative
+tolerances scale with :math:`\|q\|_\infty`, and a slack cost of :math:`\rho_1 = 10` per N
+made that 10 where the tracking terms are O(0.1), so a stage "at 1e-3" stopped with dual
+residuals near 1e-2 and its polishing guessed the wrong active set. In 0.1 N units (the same
+QP) the polished solution is kept far more often: ticks needing more than the first stage,
+realistic H = 1 3.7 % -> 2.1 %, H = 10 8.4 % -> 3.4 %, and the result is the exact optimum on
+every realistic tick (largest difference to a 1e-9 solve 5e-5 -> 1e-15). ``adaptive_rho_interval``
+25 (OSQP's 50 before): the slow ticks are the ones whose rho should be 10-100 times the
+initial one (a force row clamped, usually with rate limits active), and they get there sooner.
+OSQP redoes its Ruiz scaling at every ``Ax`` update (gains change almost every tick in
+contact): 3 iterations instead of 6 make that update cheaper (H = 10 52 -> 35 us, H = 1 4.5 ->
+3.2 us, same quiet machine; 10 iterations cost 74 us) for ADMM iterations at p99 of 110 -> 105
+at H = 1 and 135 -> 150 at H = 10 (both with the slack in 0.1 N). The final tolerance went from
+1e-5 to 1e-6 with the slack in 0.1 N (one H = 10 instance of the reference test otherwise
+ended 1.4e-4 from Clarabel); it is reached by ~1 % of the ticks. ADMM iterations per tick
+(all stages, p50 / p99) on the benchmark's realistic ticks (replayed, the same inputs): H = 1
+10 / 130 -> 10 / 105, H = 10 15 / 170 -> 10 / 150 (before the shared row and the stages:
+H = 1 30 / 245, H = 10 45 / 365).
+
+Tried and not kept (same replayed ticks): own row scaling of the force rows to a fixed norm
+with OSQP's scaling off (``force_row_norm``; saves the ~40-60 us Ruiz pass of an ``Ax``
+update at H = 10 but p99 iterations 150 -> 175-190 at H = 10, 105 -> 130 at H = 1; left as an
+option); moving rho to OSQP's estimate between stages (``stage_rho``; H = 1 p99 105 -> 85 but
+H = 10 150 -> 165, off); ``alpha`` 1.4 / 1.8, ``sigma`` 1e-4, ``check_dualgap`` off, rho 0.03
+or 0.3, adaptive rho every 10 or 15 iterations, stage tolerances with a smaller relative part
+or more stages (1e-3, 3e-4, 1e-4, 3e-5), shifting the duals with the warm start at H > 1, no
+shift: none cut the p99 iterations further. Where the time goes (replayed ticks, H = 10, p50):
+OSQP's ADMM is ~4-7 us per iteration at H = 10 (0.2-0.4 us at H = 1; the range is the
+machine's load) whatever the rows (a diagonal-only problem of the same size costs 3.5 of 5.8
+us: vector passes, not the factorisation), a polish ~45-70 us, a KKT refactorisation (rho
+change) ~15 us; the Python around it ~100 us at
+H = 10 and ~45-60 us at H = 1 (the per-step bounds are numpy over the horizon at H > 1, scalar
+Python at H = 1). (Before the H = 1 fast path below.)
+
+The H = 1 fast path (``_solve1``; taken at H = 1 on the compiled solver without
+``force_row_norm``, else the general path). Of ``qp_us - osqp_solve_us`` only part is Python:
+``solve_time`` is OSQP's ADMM alone, while its polish (~4-6 us) and the ``update_data_vec`` /
+``update_data_mat`` (Ruiz scaling and KKT update, ~3-5 us, on ~90 % of the ticks) are compiled
+time outside it; OSQP's whole time per tick is ``info.run_time`` (~11 us at p50). The fast path
+does the general path's arithmetic in the same order, so the QP's data, solution, iterations and
+every result field are the same bit for bit (``tests/safety_qp/test_sqp_qp_fast_path.py``;
+``test_sqp_hot_path`` against the public-interface path): numpy only over the 16 joints, each
+ufunc into preallocated buffers or straight into the box rows of ``l``/``u``; ufunc operands
+that are arrays, not Python floats (a scalar operand costs ~0.25 us more per call);
+``np.dot`` / ``ndarray.dot`` for the small products (``@`` ~0.2 us more); the 4 fingers
+unrolled in scalar Python (no per-finger list building); the force rows of ``l``/``u`` written
+as one 5-slice each; the 32 gain entries of ``A`` as two strided slices (not fancy indexing);
+the first stage's acceptance of ``_run`` inline; the result's ``finger_force``,
+``finger_bound`` and ``total_bound`` made on first read (``_Result1``; the filter never reads
+them). Replayed benchmark ticks (3000, H = 1, the same inputs, 4 runs each, same quiet
+machine), p50 / p99 in us: ``qp_us`` 50.4 / 122 -> 37.7 / 101; ``qp_us - osqp_solve_us`` 45.2
+/ 92 -> 32.8 / 70; Python alone (``qp_us - info.run_time``) 38.4 / 82 -> 26.0 / 63; Python with
+OSQP stubbed out on a hot cache (timeit) 31.6 -> 21.2. What is left is ~35 numpy and pybind
+calls at 0.3-1 us each (a 16-vector ufunc ~0.3 us hot, 0.6-1 us in the tick loop) and the
+scalar finger arithmetic; fusing ufuncs over stacked (2, 16) arrays did not pay (a broadcast
+(2, 16) ufunc costs as much as two 16-vector ones). At H > 1 only small changes
+(``ndarray.max`` for ``np.max``, no list-to-array conversions, the warm-start shift as one
+index, no copies of the fresh ``U``/``T``): Python p50 94.6 -> 86 us, ``qp_us`` p50 260 -> 252
+us (same replay); the rest is ~30 numpy calls on (H, 16) arrays in ``_limits`` (~20 us) and
+the bounds around it. Tried: ``polish_refine_iter`` 1 or 0 (OSQP's 3) for a cheaper polish:
+H = 1 replayed ``qp_us`` p50 46.6 -> 55.9 / 85.9 (0: fewer polished solutions kept, ADMM
+iterations p50 10 -> 20), not kept.
 
 A result is accepted only if OSQP reports it solved, it is finite and, after clipping to the
 joint and rate box, its predicted forces are within the (unmargined) bounds; otherwise the
@@ -84,6 +142,7 @@ last command is held (``ok`` False) and OSQP restarts from that hold.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -103,6 +162,7 @@ STATUS_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 STATUS_PRIMAL_INFEASIBLE = int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE)
 _ACCEPTED = (STATUS_SOLVED, STATUS_SOLVED_INACCURATE)
 _BIG = 1e6  # N; limits above this count as none
+_new_result1 = object.__new__
 _INF = 1e30  # OSQP_INFTY: "no bound" in l and u (what osqp.OSQP.update clips +-inf to)
 
 
@@ -120,15 +180,19 @@ class QpSettings:
     relax_margin: float = 2e-3  # N, delta above an unavoidable force (> force_margin)
     relax_rate: float = 0.5  # alpha: over a limit, fall at least this fraction of the fastest
     grip_margin: float = 0.1  # N, the minimum grip stays this far inside what the limits allow
-    eps_abs: float = 1e-5  # final ADMM tolerance; with force_margin and the post-check, limits hold
-    eps_rel: float = 1e-5
+    eps_abs: float = 1e-6  # final ADMM tolerance; with force_margin and the post-check, limits hold
+    eps_rel: float = 1e-6
     max_iter: int = 4000
     polish: bool = True
     polish_eps: tuple = (1e-3, 1e-4)  # ADMM to these tolerances first, each time polishing (() : off)
     polish_accept: float = 1e-7  # a polished solution with residuals below this is kept
     polish_max_iter: int = 500  # iteration limit of those stages
-    scaling: int = 6  # OSQP's Ruiz iterations, redone at every gain update
+    scaling: int = 3  # OSQP's Ruiz iterations, redone at every gain update
+    force_row_norm: float = 0.0  # > 0: the QP's own row scaling of the force rows (module docstring)
+    slack_scale: float = 0.1  # N per unit of OSQP's slack variable (module docstring)
     rho: float = 0.1  # initial ADMM step (module docstring)
+    adaptive_rho_interval: int = 25  # iterations between OSQP's rho adaptations
+    stage_rho: float = 0.0  # > 1: between stages, rho to OSQP's estimate when off by this factor
     check_termination: int = 5  # iterations between convergence checks
     shift_warm_start: bool = True  # H > 1: warm start from the last solution shifted a step
     clamp_tolerance: float = 1e-6  # dual above this on an upper force bound: "clamped"
@@ -165,6 +229,33 @@ class QpResult:
     solve_time: float  # s, OSQP's own
 
 
+def _lazy_array(name: str, make):
+    """A ``QpResult`` field made by ``make(floats)`` on first read (``_Result1``)."""
+
+    def get(self):
+        d = self.__dict__
+        value = d.get(name)
+        if value is None:
+            value = d[name] = make(d["_floats"])
+        return value
+
+    def put(self, value):
+        self.__dict__[name] = value
+
+    return property(get, put)
+
+
+class _Result1(QpResult):
+    """The ``QpResult`` of the H = 1 fast path: ``finger_force`` (4,), ``finger_bound`` (1, 4)
+    and ``total_bound`` (1,) are made from this tick's floats when first read (the filter never
+    reads them; three small arrays cost ~2 us a tick). Fresh arrays, as ``QpResult``'s; the
+    constructor is ``QpResult``'s (``dataclasses.replace``, copies)."""
+
+    finger_force = _lazy_array("finger_force", lambda f: np.array(f[0:4]))
+    finger_bound = _lazy_array("finger_bound", lambda f: np.array([f[4:8]]))
+    total_bound = _lazy_array("total_bound", lambda f: np.array(f[8:9]))
+
+
 class SafetyQp:
     """One persistent OSQP problem for joint limits ``lower``/``upper`` (16) and ``settings``."""
 
@@ -176,6 +267,8 @@ class SafetyQp:
             raise ValueError(f"rate_limit: expected a positive number, got {s.rate_limit}")
         if not s.relax_margin > s.force_margin >= 0:
             raise ValueError("expected relax_margin > force_margin >= 0")
+        if not s.slack_scale > 0 or not s.force_row_norm >= 0:
+            raise ValueError("expected slack_scale > 0 and force_row_norm >= 0")
         if s.min_grip_soft and not s.grip_margin >= s.force_margin:
             raise ValueError("expected grip_margin >= force_margin (the grip row shares the total's row)")
         self.lower = np.asarray(lower, dtype=float).copy()
@@ -189,7 +282,7 @@ class SafetyQp:
         self._solver = osqp.OSQP()
         options = dict(verbose=False, eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
                        polishing=s.polish, warm_starting=True, rho=s.rho, scaling=s.scaling,
-                       check_termination=s.check_termination)
+                       check_termination=s.check_termination, adaptive_rho_interval=s.adaptive_rho_interval)
         options.update(s.osqp_options)
         self._solver.setup(self._P, self._q, self._A, self._l, self._u, **options)
         self._rho0 = float(options["rho"])
@@ -226,7 +319,7 @@ class SafetyQp:
             vals += list(2.0 * (self.W + s.smooth_weight * (2.0 if h < H - 1 else 1.0)))
             if h + 1 < H:
                 rows += list(x); cols += list(x_of(h + 1)); vals += [-2.0 * s.smooth_weight] * NJ
-            rows.append(s_of(h)); cols.append(s_of(h)); vals.append(2.0 * s.slack_weight)
+            rows.append(s_of(h)); cols.append(s_of(h)); vals.append(2.0 * s.slack_weight * s.slack_scale ** 2)
         self._P = sp.csc_matrix((vals, (rows, cols)), shape=(n, n))
 
         entries = []  # (row, col, value, gain joint or -1)
@@ -246,7 +339,7 @@ class SafetyQp:
                     entries += [(row, x[j], 1.0, -1), (row, x_of(h - 1)[j], -1.0, -1)]
                 entries.append((start["finger"] + NF * h + j // 4, x[j], 1.0, j))
                 entries.append((start["total"] + h, x[j], 1.0, j))
-            entries.append((start["total"] + h, s_of(h), 1.0, -1))
+            entries.append((start["total"] + h, s_of(h), s.slack_scale, -1))
             entries.append((start["slack"] + h, s_of(h), 1.0, -1))
         r, c, v, g = (np.array(t) for t in zip(*entries))
         A = sp.csc_matrix((v.astype(float), (r, c)), shape=(m, n))
@@ -261,6 +354,11 @@ class SafetyQp:
         gained = g >= 0
         self._gain_pos = np.array([position[(int(rr), int(cc))] for rr, cc in zip(r[gained], c[gained])])
         self._gain_joint = g[gained]
+        # own row scaling: the scale of each gain entry (finger 0..3, total 4), the slack's entries
+        self._gain_kind = np.where(r[gained] >= start["total"], NF, self._gain_joint // 4)
+        self._s_tot_pos = np.array([position[(start["total"] + h, s_of(h))] for h in range(H)])
+        self._row_scale = np.ones(NF + 1)  # finger rows, total row (1: none)
+        self._dual_kind = [i for h in range(H) for i in range(NF)] + [NF] * H  # force rows' scale
         self._last_gain: list = [math.nan] * NJ
         # constant parts
         self._l = l = np.full(m, -_INF)
@@ -270,11 +368,13 @@ class SafetyQp:
         l[sl["slack"]] = 0.0
         u[sl["slack"]] = _INF if s.min_grip_soft else 0.0
         self._q = np.zeros(n)
-        self._q.reshape(H, NV)[:, NJ] = s.slack_linear_weight
+        self._q.reshape(H, NV)[:, NJ] = s.slack_linear_weight * s.slack_scale
         # views of q, l, u written every tick
         self._q_x = self._q.reshape(H, NV)[:, :NJ]
         self._box_l, self._box_u = l[sl["box"]].reshape(H, NJ), u[sl["box"]].reshape(H, NJ)
         self._force_rows = slice(sl["finger"].start, sl["total"].stop)  # finger rows, then total rows
+        self._fin_l, self._fin_u = l[sl["finger"]].reshape(H, NF), u[sl["finger"]].reshape(H, NF)
+        self._tot_l, self._tot_u = l[sl["total"]], u[sl["total"]]
         frac = (np.arange(1, H + 1) / H)[:, None] if s.interpolate else np.ones((H, 1))
         self._track = (-2.0 * self.W) * frac  # (H, 16): q_h = track_h * (target - q_prev)
         self._track0, self._q_x0 = self._track[0], self._q_x[0]  # H = 1: the same, 1-D
@@ -283,6 +383,27 @@ class SafetyQp:
         self._neg_reach = -self._reach
         self._sum4 = np.kron(np.eye(NF), np.ones((4, 1)))  # (16, 4): joint -> its finger, summed
         self._ones4 = np.ones(NF)
+        # H = 1 fast path (_solve1): work buffers and views of l, u (finger rows, then the total row)
+        self._qc, self._pc, self._dx = np.empty(NJ), np.empty(NJ), np.empty(NJ)
+        self._ab, self._mm = np.empty((2, NJ)), np.empty((2, NJ))
+        self._ab0, self._ab1 = self._ab
+        self._mm0, self._mm1 = self._mm
+        self._lf, self._uf = l[self._force_rows], u[self._force_rows]
+        self._fast1 = H == 1 and not s.force_row_norm > 0.0
+        self._contact_mask = {k: np.array(k, dtype=float) for k in itertools.product((False, True), repeat=NF)}
+        self._shift = np.minimum(np.arange(1, H + 1), H - 1)  # warm start shifted a step (H > 1)
+        self._r16, self._neg_r16 = np.full(NJ, s.rate_limit), np.full(NJ, -s.rate_limit)  # array: cheaper ufunc
+        # H = 1: the gain entries of A as two strided slices of its data (finger rows, total row)
+        self._gain_slices = None
+        pos, joint = self._gain_pos, self._gain_joint
+        if H == 1 and len(pos) == 2 * NJ and np.array_equal(joint, np.repeat(np.arange(NJ), 2)):
+            step = int(pos[2] - pos[0])
+            slices = tuple(slice(int(pos[k]), int(pos[k]) + step * NJ, step) for k in (0, 1))
+            probe = np.zeros(len(self._Ax))
+            for where in slices:
+                probe[where] = np.arange(1, NJ + 1)
+            if step > 0 and np.array_equal(probe[pos], joint + 1.0) and np.count_nonzero(probe) == len(pos):
+                self._gain_slices = slices
 
     # ------------------------------------------------------------------ helpers
     def _restart(self) -> None:
@@ -314,48 +435,65 @@ class SafetyQp:
         gain = np.asarray(force.gain, float)
         down = np.maximum(self.lower - q_prev, self._neg_reach)
         up = np.minimum(self.upper - q_prev, self._reach)
-        hold = np.maximum(np.asarray(force.hold, float), 0.0).tolist()
-        U, T, need = self._limits(down, up, gain.reshape(NJ), hold, float(force.palm),
-                                  np.asarray(force.finger_max, float).tolist(), float(force.total_max),
-                                  float(force.min_grip))
-        return np.array(U), np.array(T), (None if need is None else np.array(need))
+        hold = np.maximum(np.asarray(force.hold, float), 0.0)
+        U, T, need, _ = self._limits(down, up, gain.reshape(NJ), hold, float(force.palm),
+                                     np.asarray(force.finger_max, float), float(force.total_max),
+                                     float(force.min_grip))
+        return U, T, need
 
     def _limits(self, down, up, gj, c, palm, finger_max, total_max, min_grip):
-        """``bounds`` as lists (U per step and finger, T and need per step) for the reachable box
-        ``down..up`` (H, 16) of dx_h, the gains ``gj`` (16) and the held forces ``c`` (4, >= 0).
-
-        Scalar Python over the 4 fingers: a numpy call on a 4-vector costs more than the
-        arithmetic (this runs every tick).
+        """``bounds`` for the reachable box ``down..up`` (H, 16) of dx_h, the gains ``gj`` (16) and
+        the held forces ``c`` (4, >= 0): ``U`` (H, 4), ``T`` (H,), ``need`` (H,) or None, and the
+        lowest reachable change of each finger's force (H, 4), as arrays over the horizon.
         """
         s = self.settings
         alpha, delta, margin = s.relax_rate, s.relax_margin, s.force_margin
         a = gj * down  # (H, 16)
         b = gj * up
-        lowest = (np.minimum(a, b) @ self._sum4).tolist()  # (H, 4) <= 0
-        soft = s.min_grip_soft
-        highest = (np.maximum(a, b) @ self._sum4).tolist() if min_grip > 0 and soft else None
-        c_sum = c[0] + c[1] + c[2] + c[3]
-        U_all, T_all, need, short = [], [], [], False
-        for h, low in enumerate(lowest):
-            # smallest reachable clipped force m, and the target at least this much lower
-            target = [ci - alpha * (ci - (ci + li if ci + li > 0.0 else 0.0)) for ci, li in zip(c, low)]
-            U = [t + delta if t + delta > f else f for t, f in zip(target, finger_max)]
-            T = target[0] + target[1] + target[2] + target[3] + (palm + delta)
-            T = T if T > total_max else total_max
-            U_all.append(U)
-            T_all.append(T)
-            if min_grip > 0:
-                if soft:  # the most the finger, total and joint limits allow, less a margin
-                    most = palm
-                    for Ui, ci, hi in zip(U, c, highest[h]):
-                        most += min(Ui - margin, ci + hi)
-                    grip = min(min(most, T - margin) - s.grip_margin, min_grip)
-                else:  # hard: exactly F_min, whether the limits allow it or not
-                    grip = min_grip
-                value = grip - (palm + c_sum)  # on sum_i g_i^T dx_h + s_h
-                need.append(value)
-                short = short or value > low[0] + low[1] + low[2] + low[3]  # some reachable command falls short
-        return U_all, T_all, (need if short else None)
+        low = np.minimum(a, b) @ self._sum4  # (H, 4) <= 0
+        # smallest reachable clipped force m, and the target at least this much lower
+        target = c - alpha * (c - np.maximum(c + low, 0.0))
+        U = np.maximum(target + delta, finger_max)
+        T = np.maximum(target @ self._ones4 + (palm + delta), total_max)
+        need = None
+        if min_grip > 0:
+            if s.min_grip_soft:  # the most the finger, total and joint limits allow, less a margin
+                high = np.maximum(a, b) @ self._sum4
+                most = palm + np.minimum(U - margin, c + high) @ self._ones4
+                grip = np.minimum(np.minimum(most, T - margin) - s.grip_margin, min_grip)
+            else:  # hard: exactly F_min, whether the limits allow it or not
+                grip = np.full(self.H, min_grip)
+            need = grip - (palm + float(c @ self._ones4))  # on sum_i g_i^T dx_h + s_h
+            if not float((need - low @ self._ones4).max()) > 0.0:  # no reachable command falls short
+                need = None
+        return U, T, need, low
+
+    def _limits1(self, down, up, gj, c, palm, finger_max, total_max, min_grip):
+        """``_limits`` at H = 1 as lists (``down``/``up`` 16, ``c``/``finger_max`` lists of 4):
+        scalar Python over the 4 fingers, where a numpy call on a 4-vector costs more than the
+        arithmetic. ``(U (4), T, need or None)``.
+        """
+        s = self.settings
+        alpha, delta = s.relax_rate, s.relax_margin
+        a = gj * down
+        b = gj * up
+        low = (np.minimum(a, b) @ self._sum4).tolist()
+        target = [ci - alpha * (ci - (ci + li if ci + li > 0.0 else 0.0)) for ci, li in zip(c, low)]
+        U = [t + delta if t + delta > f else f for t, f in zip(target, finger_max)]
+        T = target[0] + target[1] + target[2] + target[3] + (palm + delta)
+        T = T if T > total_max else total_max
+        if not min_grip > 0:
+            return U, T, None
+        if s.min_grip_soft:
+            margin = s.force_margin
+            most = palm
+            for Ui, ci, hi in zip(U, c, (np.maximum(a, b) @ self._sum4).tolist()):
+                most += min(Ui - margin, ci + hi)
+            grip = min(min(most, T - margin) - s.grip_margin, min_grip)
+        else:
+            grip = min_grip
+        need = grip - (palm + c[0] + c[1] + c[2] + c[3])
+        return U, T, (need if need > low[0] + low[1] + low[2] + low[3] else None)
 
     def _finite(self, proposal, q_prev, gain, force) -> bool:
         """All inputs finite (limits: not NaN), checked element by element."""
@@ -397,39 +535,214 @@ class SafetyQp:
         ``polish_accept`` is the exact optimum (its active set is the optimal one) and is kept.
         Otherwise ADMM goes on from where it stopped, to the next tolerance and finally to
         ``eps_abs``/``eps_rel``; where a stage failed (e.g. rho adapted into a stall), from a
-        cold start with rho reset.
+        cold start with rho reset; with ``stage_rho``, rho first goes to OSQP's estimate.
         """
-        info, x, y = self._solve_once()
-        dirty = int(getattr(info, "rho_updates", 1)) > 0
-        iterations, solve_time = int(info.iter), float(info.solve_time)
+        return self._stages_from(*self._solve_once())
+
+    def _stages_from(self, info, x, y):
+        """``_run`` after the first stage's solve gave ``info, x, y``."""
+        dirty = info.rho_updates > 0
+        iterations, solve_time = info.iter, info.solve_time
         last = len(self._stages) - 1
-        accept = self.settings.polish_accept
-        stage = 0
-        while stage < last:
-            status = int(info.status_val)
-            if (status == STATUS_SOLVED and int(info.status_polish) == 1
-                    and info.prim_res <= accept and info.dual_res <= accept):
-                break
-            if status not in _ACCEPTED:
-                self._solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
-                if self._ext is not None:
-                    self._ext.update_rho(self._rho0)
-                else:
-                    self._solver.update_settings(rho=self._rho0)
-            stage += 1
-            self._set_stage(stage)
-            info, x, y = self._solve_once()
-            dirty = dirty or int(getattr(info, "rho_updates", 1)) > 0
-            iterations += int(info.iter)
-            solve_time += float(info.solve_time)
-        if stage:
-            self._set_stage(0)
+        if last:
+            accept = self.settings.polish_accept
+            stage_rho = self.settings.stage_rho
+            rho = float(info.rho_estimate) if dirty else self._rho0
+            stage = 0
+            while stage < last:
+                status = info.status_val
+                if status == STATUS_SOLVED and info.status_polish == 1 and info.prim_res <= accept \
+                        and info.dual_res <= accept:
+                    break
+                if status not in _ACCEPTED:
+                    self._solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+                    if self._ext is not None:
+                        self._ext.update_rho(self._rho0)
+                    else:
+                        self._solver.update_settings(rho=self._rho0)
+                    rho = self._rho0
+                elif stage_rho > 1.0:
+                    estimate = float(info.rho_estimate)
+                    if estimate > rho * stage_rho or estimate * stage_rho < rho:
+                        if self._ext is not None:
+                            self._ext.update_rho(estimate)
+                        else:
+                            self._solver.update_settings(rho=estimate)
+                        rho, dirty = estimate, True
+                stage += 1
+                self._set_stage(stage)
+                info, x, y = self._solve_once()
+                dirty = dirty or info.rho_updates > 0
+                iterations += info.iter
+                solve_time += info.solve_time
+            if stage:
+                self._set_stage(0)
         self._rho_dirty = dirty
         return info, x, y, iterations, solve_time
+
+    def _solve1(self, proposal, q_prev, force: ForceBounds) -> QpResult:
+        """``solve`` at H = 1 on OSQP's compiled solver without own row scaling: the same
+        arithmetic in the same order as the general path (so the same data, bit for bit, which
+        the hot-path test checks through the iterations) in fewer and cheaper steps: numpy only
+        over the 16 joints, into preallocated buffers and the rows of ``l``/``u`` in place (a
+        ufunc with an array operand, ``np.dot`` rather than ``@``), the 4 fingers unrolled in
+        scalar Python, the first stage's acceptance (``_run``) inline."""
+        s = self.settings
+        proposal = np.asarray(proposal, dtype=float)
+        q_in = np.asarray(q_prev, dtype=float)
+        gain = np.asarray(force.gain, dtype=float)
+        hold_in = np.asarray(force.hold, dtype=float).tolist()
+        fmax_in = np.asarray(force.finger_max, dtype=float).tolist()
+        palm, min_grip, total_max = float(force.palm), float(force.min_grip), float(force.total_max)
+        ga0, ga1, ga2, ga3 = np.abs(gain).dot(self._ones4).tolist()  # per finger
+        # one finite number says every input is finite (see solve)
+        check = float(proposal.dot(q_in)) + sum(hold_in) + (ga0 + ga1 + ga2 + ga3) + palm + min_grip
+        limit = sum(fmax_in) + total_max
+        if not math.isfinite(check) or limit != limit:
+            if not self._finite(proposal, q_in, gain, force):
+                return self.hold(q_in, STATUS_NONFINITE, force)
+        lower, upper = self.lower, self.upper
+        qc = np.maximum(q_in, lower, out=self._qc)
+        np.minimum(qc, upper, out=qc)
+        # caps as in solve
+        total_max = total_max if total_max < _BIG else _BIG
+        palm_c = palm if palm < _BIG else _BIG
+        min_grip = min_grip if min_grip < _BIG else _BIG
+        h0, h1, h2, h3 = [h if h > 0.0 else 0.0 for h in hold_in]
+        f0, f1, f2, f3 = [f if f < _BIG else _BIG for f in fmax_in]
+        span = s.rate_limit  # H rate_limit
+        c0 = min(h0, (f0 if f0 > total_max else total_max) + ga0 * span + 1.0)
+        c1 = min(h1, (f1 if f1 > total_max else total_max) + ga1 * span + 1.0)
+        c2 = min(h2, (f2 if f2 > total_max else total_max) + ga2 * span + 1.0)
+        c3 = min(h3, (f3 if f3 > total_max else total_max) + ga3 * span + 1.0)
+        k0, k1, k2, k3 = contact = (ga0 > 0.0, ga1 > 0.0, ga2 > 0.0, ga3 > 0.0)
+        # the box rows: the reachable box, in place
+        down, up = self._box_l0, self._box_u0
+        np.subtract(lower, qc, out=down)
+        np.maximum(down, self._neg_r16, out=down)
+        np.subtract(upper, qc, out=up)
+        np.minimum(up, self._r16, out=up)
+        # _limits1, unrolled
+        gj = gain.reshape(NJ)
+        ab0, ab1 = self._ab0, self._ab1
+        np.multiply(gj, down, out=ab0)
+        np.multiply(gj, up, out=ab1)
+        m0, m1, m2, m3 = np.dot(np.minimum(ab0, ab1, out=self._mm0), self._sum4).tolist()
+        alpha, delta, margin = s.relax_rate, s.relax_margin, s.force_margin
+        t0 = c0 - alpha * (c0 - (c0 + m0 if c0 + m0 > 0.0 else 0.0))
+        t1 = c1 - alpha * (c1 - (c1 + m1 if c1 + m1 > 0.0 else 0.0))
+        t2 = c2 - alpha * (c2 - (c2 + m2 if c2 + m2 > 0.0 else 0.0))
+        t3 = c3 - alpha * (c3 - (c3 + m3 if c3 + m3 > 0.0 else 0.0))
+        U0 = t0 + delta if t0 + delta > f0 else f0
+        U1 = t1 + delta if t1 + delta > f1 else f1
+        U2 = t2 + delta if t2 + delta > f2 else f2
+        U3 = t3 + delta if t3 + delta > f3 else f3
+        T = t0 + t1 + t2 + t3 + (palm_c + delta)
+        T = T if T > total_max else total_max
+        c_sum = c0 + c1 + c2 + c3
+        need = None
+        if min_grip > 0:
+            if s.min_grip_soft:
+                x0, x1, x2, x3 = np.dot(np.maximum(ab0, ab1, out=self._mm1), self._sum4).tolist()
+                most = palm_c + min(U0 - margin, c0 + x0) + min(U1 - margin, c1 + x1) \
+                    + min(U2 - margin, c2 + x2) + min(U3 - margin, c3 + x3)
+                grip = min(min(most, T - margin) - s.grip_margin, min_grip)
+            else:
+                grip = min_grip
+            need = grip - (palm_c + c0 + c1 + c2 + c3)
+            if not need > m0 + m1 + m2 + m3:
+                need = None
+        relaxed = T > total_max or U0 > f0 or U1 > f1 or U2 > f2 or U3 > f3
+        fin_u = [U0 - margin - c0, U1 - margin - c1, U2 - margin - c2, U3 - margin - c3]
+        t_u = T - (margin + palm_c + c_sum)
+        n_contact = k0 + k1 + k2 + k3
+        if n_contact <= 1:  # the finger rows imply the total's upper bound: lifted (see solve)
+            if n_contact:
+                first = contact.index(True)
+                fin_u[first] = min(fin_u[first], t_u)
+            t_u = _INF
+        elif (fin_u[0] if k0 else 0.0) + (fin_u[1] if k1 else 0.0) + (fin_u[2] if k2 else 0.0) \
+                + (fin_u[3] if k3 else 0.0) <= t_u:
+            t_u = _INF
+        if need is None:
+            t_l = -_INF
+        else:
+            t_l = need + margin
+            if t_l > t_u:
+                if not s.min_grip_soft:  # a hard minimum grip above the total: infeasible
+                    self._restart()
+                    return self.hold(qc, STATUS_PRIMAL_INFEASIBLE, force)
+                t_l = t_u
+        fin_u.append(t_u)
+        self._uf[:] = fin_u
+        self._lf[:] = [-c0 if k0 else -_INF, -c1 if k1 else -_INF, -c2 if k2 else -_INF, -c3 if k3 else -_INF, t_l]
+        # cost: W ||dx - (clip(proposal) - q_prev)||^2
+        pc = np.maximum(proposal, lower, out=self._pc)
+        np.minimum(pc, upper, out=pc)
+        np.subtract(pc, qc, out=pc)
+        np.multiply(self._track0, pc, out=self._q_x0)
+        ext = self._ext
+        ext.update_data_vec(self._q, self._l, self._u)
+        gl = gj.tolist()
+        if gl != self._last_gain:  # same gains (e.g. no contact): keep the factorisation
+            Ax = self._Ax
+            if self._gain_slices is None:
+                Ax[self._gain_pos] = gj[self._gain_joint]
+            else:
+                for where in self._gain_slices:
+                    Ax[where] = gj
+            ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+            self._last_gain = gl
+        if self._rho_dirty and s.reset_rho:
+            ext.update_rho(self._rho0)
+        ext.solve()
+        info = ext.info
+        solution = ext.solution
+        x, y = solution.x, solution.y
+        status = info.status_val
+        accept = s.polish_accept
+        if status == STATUS_SOLVED and info.status_polish == 1 and info.prim_res <= accept \
+                and info.dual_res <= accept and len(self._stages) > 1:  # _run's first stage kept
+            iterations, solve_time = info.iter, info.solve_time
+            self._rho_dirty = info.rho_updates > 0
+        else:
+            info, x, y, iterations, solve_time = self._stages_from(info, x, y)
+            status = info.status_val
+        status = int(status)
+        if status not in _ACCEPTED or x is None or not (math.isfinite(x.dot(x)) or np.isfinite(x).all()):
+            self._restart()
+            return self.hold(qc, status if status not in _ACCEPTED else STATUS_REJECTED, force)
+        # post-check: the command clipped to the box, its predicted forces within U and T
+        dx = np.maximum(x[:NJ], down, out=self._dx)
+        np.minimum(dx, up, out=dx)
+        cmd = np.add(qc, dx)
+        np.maximum(cmd, lower, out=cmd)
+        np.minimum(cmd, upper, out=cmd)
+        np.subtract(cmd, qc, out=dx)
+        d0, d1, d2, d3 = np.dot(np.multiply(gj, dx, out=dx), self._sum4).tolist()
+        l0, l1, l2, l3 = c0 + d0, c1 + d1, c2 + d2, c3 + d3
+        if l0 > U0 or l1 > U1 or l2 > U2 or l3 > U3 or l0 + l1 + l2 + l3 + palm_c > T:
+            self._restart()
+            return self.hold(qc, STATUS_REJECTED, force)
+        self._last_x = x
+        tol = s.clamp_tolerance
+        y0, y1, y2, y3, y4 = y[self._force_rows].tolist()
+        clamped = y0 > tol or y1 > tol or y2 > tol or y3 > tol or abs(y4) > tol
+        finger = [h0 + d0 if h0 + d0 > 0.0 else 0.0, h1 + d1 if h1 + d1 > 0.0 else 0.0,
+                  h2 + d2 if h2 + d2 > 0.0 else 0.0, h3 + d3 if h3 + d3 > 0.0 else 0.0]
+        slack = x.item(NJ) * s.slack_scale
+        result = _new_result1(_Result1)
+        result.__dict__ = {"command": cmd, "trajectory": cmd[None].copy(), "status": status, "ok": True,
+                           "total_force": float(sum(finger) + palm), "relaxed": relaxed, "clamped": clamped,
+                           "slack": slack if slack > 0.0 else 0.0, "iterations": iterations,
+                           "solve_time": solve_time, "_floats": finger + [U0, U1, U2, U3, T]}
+        return result
 
     # ------------------------------------------------------------------ one tick
     def solve(self, proposal: np.ndarray, q_prev: np.ndarray, force: ForceBounds) -> QpResult:
         """Project ``proposal`` (16) given the last command ``q_prev`` (16, within limits)."""
+        if self._fast1 and self._ext is not None:
+            return self._solve1(proposal, q_prev, force)
         s, H = self.settings, self.H
         proposal = np.asarray(proposal, dtype=float)
         q_prev = np.asarray(q_prev, dtype=float)
@@ -451,48 +764,43 @@ class SafetyQp:
         # Cap forces so far over every limit that their exact size no longer matters (the
         # bounds then follow the reachable minimum either way): keeps OSQP's data O(limits).
         finger_max = [f if f < _BIG else _BIG for f in finger_max]
-        total_max = min(total_max, _BIG)
-        palm_c = min(palm, _BIG)
-        min_grip = min(min_grip, _BIG)
+        total_max = total_max if total_max < _BIG else _BIG
+        palm_c = palm if palm < _BIG else _BIG
+        min_grip = min_grip if min_grip < _BIG else _BIG
         span = H * s.rate_limit
         c = [min(h, (f if f > total_max else total_max) + g * span + 1.0)
              for h, f, g in zip(hold, finger_max, gain_abs)]
         c_sum = c[0] + c[1] + c[2] + c[3]
         gj = gain.reshape(NJ)
-        lo, hi = lower - q_prev, upper - q_prev
-        box_l, box_u = self._box_l, self._box_u
-        if H == 1:  # the box rows are the reachable box
-            r = s.rate_limit
-            np.maximum(lo, -r, out=self._box_l0)
-            np.minimum(hi, r, out=self._box_u0)
-            down, up = box_l, box_u
-        else:
-            down = np.maximum(lo, self._neg_reach)  # (H, 16): what the rate allows after h+1 steps
-            up = np.minimum(hi, self._reach)
-            box_l[0], box_u[0] = down[0], up[0]
-            box_l[1:], box_u[1:] = lo, hi
-        U, T, need = self._limits(down, up, gj, c, palm_c, finger_max, total_max, min_grip)
-        relaxed = any(Ui > f for row in U for Ui, f in zip(row, finger_max)) or any(t > total_max for t in T)
-
-        # cost over dx_h = x_h - q_prev: W ||dx_h - (p_h - q_prev)||^2 (+ smoothing in P)
-        np.multiply(self._track0 if H == 1 else self._track, np.minimum(np.maximum(proposal, lower), upper) - q_prev,
-                    out=self._q_x0 if H == 1 else self._q_x)
-        # finger rows 0 <= c_i + g_i^T dx_h <= U - margin (no lower bound without contact), then
-        # the total rows: need + margin <= g^T dx_h + s_h <= T - margin - palm - sum c
         margin = s.force_margin
         contact = [g > 0.0 for g in gain_abs]
-        n_contact = sum(contact)
-        first = contact.index(True) if n_contact else -1
+        n_contact = contact.count(True)
         fin_l = [-ci if k else -_INF for ci, k in zip(c, contact)]
-        rows_l, rows_u, tot_l, tot_u = [], [], [], []
-        for h in range(H):
-            fin_u = [Ui - margin - ci for Ui, ci in zip(U[h], c)]
-            t_u = T[h] - (margin + palm_c + c_sum)
+        # own row scaling (force_row_norm): finger row i and the total row to that norm
+        norm = s.force_row_norm
+        gl = gj.tolist()
+        new_gain = gl != self._last_gain  # same gains (e.g. no contact): keep the factorisation
+        if norm > 0.0 and new_gain:
+            sq = (gain * gain) @ self._ones4
+            total_sq = float(sq @ self._ones4) + s.slack_scale * s.slack_scale
+            self._row_scale = np.array([norm / math.sqrt(v) if v > 0.0 else 1.0 for v in sq.tolist()]
+                                       + [norm / math.sqrt(total_sq)])
+        d = self._row_scale.tolist() if norm > 0.0 else None
+        box_l, box_u = self._box_l, self._box_u
+        if H == 1:  # the box rows are the reachable box; scalar Python over the 4 fingers
+            r = s.rate_limit
+            down = np.maximum(lower - q_prev, -r, out=self._box_l0)
+            up = np.minimum(upper - q_prev, r, out=self._box_u0)
+            U, T, need = self._limits1(down, up, gj, c, palm_c, finger_max, total_max, min_grip)
+            relaxed = T > total_max or any(Ui > f for Ui, f in zip(U, finger_max))
+            fin_u = [Ui - margin - ci for Ui, ci in zip(U, c)]
+            t_u = T - (margin + palm_c + c_sum)
             # The finger rows imply the total's upper bound where the contact fingers' bounds
             # sum to at most it: then it is lifted (an active total parallel to its finger rows
             # doubles ADMM's iterations; the solution is the same).
             if n_contact <= 1:
                 if n_contact:
+                    first = contact.index(True)
                     fin_u[first] = min(fin_u[first], t_u)
                 t_u = _INF
             elif sum(fu for fu, k in zip(fin_u, contact) if k) <= t_u:
@@ -500,28 +808,77 @@ class SafetyQp:
             if need is None:
                 t_l = -_INF
             else:
-                t_l = need[h] + margin
+                t_l = need + margin
                 if t_l > t_u:
                     if not s.min_grip_soft:  # a hard minimum grip above the total: no command meets both
                         self._restart()
                         return self.hold(q_prev, STATUS_PRIMAL_INFEASIBLE, force)
                     t_l = t_u  # soft: G_h <= T_h - margin - grip_margin, so only rounding gets here
-            rows_l += fin_l
-            rows_u += fin_u
-            tot_l.append(t_l)
-            tot_u.append(t_u)
-        rows = self._force_rows
-        self._l[rows] = rows_l + tot_l
-        self._u[rows] = rows_u + tot_u
-        gl = gj.tolist()
-        new_gain = gl != self._last_gain  # same gains (e.g. no contact): keep the factorisation
+            if d is not None:
+                fin_l = [v * di for v, di in zip(fin_l, d)]
+                fin_u = [v * di for v, di in zip(fin_u, d)]
+                dt = d[NF]
+                t_l = t_l * dt if t_l > -_INF else t_l
+                t_u = t_u * dt if t_u < _INF else t_u
+            self._fin_l[0] = fin_l
+            self._fin_u[0] = fin_u
+            self._tot_l[0] = t_l
+            self._tot_u[0] = t_u
+            U0, T0 = U, T
+        else:
+            lo, hi = lower - q_prev, upper - q_prev
+            down = np.maximum(lo, self._neg_reach)  # (H, 16): what the rate allows after h+1 steps
+            up = np.minimum(hi, self._reach)
+            box_l[0], box_u[0] = down[0], up[0]
+            box_l[1:], box_u[1:] = lo, hi
+            cv = np.array(c)
+            fmv = np.array(finger_max)
+            U, T, need, _ = self._limits(down, up, gj, cv, palm_c, fmv, total_max, min_grip)
+            relaxed = float(T.max()) > total_max or float((U - fmv).max()) > 0.0
+            fin_u = U - (cv + margin)
+            t_u = T - (margin + palm_c + c_sum)
+            if n_contact <= 1:
+                if n_contact:
+                    first = contact.index(True)
+                    np.minimum(fin_u[:, first], t_u, out=fin_u[:, first])
+                t_u = _INF
+            else:
+                t_u[fin_u @ self._contact_mask[tuple(contact)] <= t_u] = _INF
+            if need is None:
+                t_l = -_INF
+            else:
+                t_l = need + margin
+                if float((t_l - t_u).max()) > 0.0:
+                    if not s.min_grip_soft:
+                        self._restart()
+                        return self.hold(q_prev, STATUS_PRIMAL_INFEASIBLE, force)
+                    t_l = np.minimum(t_l, t_u)
+            if d is not None:
+                dv, dt = self._row_scale[:NF], d[NF]
+                fin_l = np.array(fin_l) * dv
+                fin_u = fin_u * dv
+                t_l = np.where(t_l > -_INF, t_l * dt, -_INF)
+                t_u = np.where(t_u < _INF, t_u * dt, _INF)
+            self._fin_l[:] = fin_l
+            self._fin_u[:] = fin_u
+            self._tot_l[:] = t_l
+            self._tot_u[:] = t_u
+            U0, T0 = U[0].tolist(), float(T[0])
+
+        # cost over dx_h = x_h - q_prev: W ||dx_h - (p_h - q_prev)||^2 (+ smoothing in P)
+        np.multiply(self._track0 if H == 1 else self._track, np.minimum(np.maximum(proposal, lower), upper) - q_prev,
+                    out=self._q_x0 if H == 1 else self._q_x)
         if new_gain:
-            self._Ax[self._gain_pos] = gj[self._gain_joint]
+            if d is None:
+                self._Ax[self._gain_pos] = gj[self._gain_joint]
+            else:
+                self._Ax[self._gain_pos] = gj[self._gain_joint] * self._row_scale[self._gain_kind]
+                self._Ax[self._s_tot_pos] = s.slack_scale * d[NF]
             self._last_gain = gl
         warm = None
         if H > 1 and s.shift_warm_start and self._last_x is not None:
             last = self._last_x.reshape(H, NV)
-            shifted = np.concatenate((last[1:], last[-1:]))
+            shifted = last[self._shift]  # steps 1..H-1, H-1
             shifted[:, :NJ] -= last[0, :NJ]  # relative to the new q_prev (the last command)
             warm = shifted.ravel()
         # rho adapted to an earlier tick's problem slows this one down: back to rho0 (a KKT
@@ -549,24 +906,28 @@ class SafetyQp:
                 solver.warm_start(x=warm)
         info, x, y, iterations, solve_time = self._run()
         status = int(info.status_val)
-        if status not in _ACCEPTED or x is None or not (math.isfinite(x @ x) or np.isfinite(x).all()):
+        if status not in _ACCEPTED or x is None or not (math.isfinite(x.dot(x)) or np.isfinite(x).all()):
             self._restart()
             return self.hold(q_prev, status if status not in _ACCEPTED else STATUS_REJECTED, force)
         cmd = np.minimum(np.maximum(q_prev + np.minimum(np.maximum(x[:NJ], box_l[0]), box_u[0]), lower), upper)
         change = ((gj * (cmd - q_prev)) @ self._sum4).tolist()
-        lin = [ci + d for ci, d in zip(c, change)]
-        if any(v > Ui for v, Ui in zip(lin, U[0])) or lin[0] + lin[1] + lin[2] + lin[3] + palm_c > T[0]:
+        lin = [ci + dc for ci, dc in zip(c, change)]
+        if any(v > Ui for v, Ui in zip(lin, U0)) or lin[0] + lin[1] + lin[2] + lin[3] + palm_c > T0:
             self._restart()
             return self.hold(q_prev, STATUS_REJECTED, force)
         self._last_x = x
         tol = s.clamp_tolerance
-        duals = y[self._force_rows].tolist()
-        clamped = any(v > tol for v in duals[:NF * H]) or any(v > tol or v < -tol for v in duals[NF * H:])
-        finger = [h + d if h + d > 0.0 else 0.0 for h, d in zip(hold, change)]
+        duals = y[self._force_rows].tolist()  # (scaled rows: the same signs, scaled magnitudes)
+        if d is not None:
+            duals = [v * d[k] for v, k in zip(duals, self._dual_kind)]
+        clamped = max(duals[:NF * H]) > tol or max(map(abs, duals[NF * H:])) > tol
+        finger = [h + dc if h + dc > 0.0 else 0.0 for h, dc in zip(hold, change)]
         if H == 1:
             traj = cmd.reshape(1, NJ).copy()
-        else:
+            U, T = np.array([U]), np.array([T])
+        else:  # U, T: fresh arrays of this tick's (_limits), not kept
             traj = x.reshape(H, NV)[:, :NJ] + q_prev
             traj[0] = cmd
         return QpResult(cmd, traj, status, True, np.array(finger), float(sum(finger) + force.palm),
-                        np.array(U), np.array(T), relaxed, clamped, max(0.0, float(x[NJ])), iterations, solve_time)
+                        U, T, relaxed, clamped, max(0.0, float(x[NJ]) * s.slack_scale),
+                        int(iterations), float(solve_time))

@@ -58,7 +58,7 @@ class SafetyFilter(LeafSystem):
                  horizon: int = 1, kp: float = 3.0, control_period: float = 0.01,
                  max_joint_speed: float = 2.0, qp_settings: Optional[QpSettings] = None,
                  initial_command: Optional[np.ndarray] = None, kinematics=None,
-                 contact_memory: float = 1.0):
+                 contact_memory: float = 0.0):
         super().__init__()
         self.core = SafetyCore(layout, limits if limits is not None else load_limits(), object_name,
                                horizon=horizon, kp=kp, control_period=control_period,

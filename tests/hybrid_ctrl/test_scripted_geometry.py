@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from hybrid_ctrl.scripted import (THUMB_TIP, ScriptedGraspConfig, box_face_y_range, box_far_face_normal, grip_plan,
-                                  pinch_targets)
+                                  open_posture, pinch_targets)
 from plant.objects import load_catalog
 
 
@@ -63,11 +63,12 @@ def test_boxes_end_wrapped_and_round_shapes_keep_the_pinch(purse):
     mango = catalog.get("mango_replica")
     _, box_knots, _ = scripted_keyframes(purse, np.array([0.09, 0.005, purse.half_height]), 0.13, 18.0)
     final = box_knots[-1]
-    for f in range(3):  # index, middle and ring: no abduction, the middle finger's flexion
+    for f in range(2):  # index and middle (the grip): no abduction, the middle finger's flexion
         assert final[4 * f] == 0.0
         np.testing.assert_allclose(final[4 * f + 1: 4 * f + 4], final[5:8])
+    np.testing.assert_allclose(final[8:12], open_posture()[8:12])  # the ring stays out of it
     _, round_knots, _ = scripted_keyframes(mango, np.array([0.10, 0.0, mango.half_height]), 0.13, 0.0)
     assert not np.allclose(round_knots[-1][8:12], round_knots[-1][4:8])  # the ring stays open
     off = ScriptedGraspConfig(power_wrap_shapes=[])
     _, plain, _ = scripted_keyframes(purse, np.array([0.09, 0.005, purse.half_height]), 0.13, 18.0, off)
-    assert not np.allclose(plain[-1][8:12], final[8:12])
+    assert not np.allclose(plain[-1][0:4], final[0:4])

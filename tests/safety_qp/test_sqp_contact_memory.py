@@ -81,3 +81,27 @@ def test_a_nan_tick_keeps_the_memory(core, layout):
 def test_negative_memory_is_rejected(layout, limits, kinematics):
     with pytest.raises(ValueError, match="contact_memory"):
         SafetyCore(layout, limits, kinematics=kinematics, contact_memory=-1.0)
+
+
+def test_the_filter_keeps_its_memory_in_the_context(layout, limits, kinematics):
+    from pydrake.systems.analysis import Simulator
+
+    from safety_qp.system import SafetyFilter
+
+    f = SafetyFilter(layout, limits, kinematics=kinematics, contact_memory=0.5)
+    context = f.CreateDefaultContext()
+    q = np.zeros(16)
+    q[1:4] = (0.6, 0.5, 0.4)
+    f.GetInputPort("proposal").FixValue(context, q)
+    f.GetInputPort("hand.state").FixValue(context, np.concatenate([q, np.zeros(16)]))
+    tactile = f.GetInputPort("hand.tactile").FixValue(
+        context, press(layout, {k: 0.24 for k in taxels_on(layout, "link_3_tip", 5)}))
+    f.GetInputPort("labels").FixValue(context, LIGHT_SOFT)
+    simulator = Simulator(f, context)
+    simulator.AdvanceTo(0.0)  # initialisation and the first tick
+    memory = lambda: context.get_discrete_state(2).get_value().reshape(4, MEMORY_WIDTH)  # noqa: E731
+    assert memory()[0, 0] == 0.0 and memory()[0, 1] > 1.0
+    tactile.GetMutableData().set_value(np.zeros(3 * layout.num_taxels))  # the skin reads nothing now
+    simulator.AdvanceTo(0.055)  # the ticks at 0.01 .. 0.05 read nothing
+    assert memory()[0, 0] == pytest.approx(0.05)
+    assert np.isinf(memory()[1:, 0]).all()
