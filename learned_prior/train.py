@@ -54,7 +54,7 @@ CSV_FIELDS = ("epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds"
 @dataclass
 class TrainConfig:
     model: str = "gcn-compact"
-    data: Optional[str] = None
+    data: Optional[object] = None  # a demos.h5 path, or a list of them (pooled)
     out: str = "runs/train"
     epochs: int = 10
     lr: float = 1e-5
@@ -103,12 +103,40 @@ def layout_from_demos(demos):
     return layout
 
 
-def load_split(data, preprocess: PreprocessConfig = PreprocessConfig()) -> Tuple[Split, object]:
-    """(preprocessed split, skin layout) of a demo file."""
-    from learned_prior.demos import load_demos
+POOL_STRIDE = 1000  # pooled files: slot k of file i becomes slot k + POOL_STRIDE * i
 
-    demos = load_demos(data)
-    return build_split(demos, preprocess), layout_from_demos(demos)
+
+def load_split(data, preprocess: PreprocessConfig = PreprocessConfig()) -> Tuple[Split, object]:
+    """(preprocessed split, skin layout) of a demo file, or of several (a list of paths).
+
+    Several files must share the skin layout (fingerprint). They are pooled as one merged file
+    would be read: file i's trial ``object/k`` becomes ``object/(k + 1000 i)`` (so equal ids
+    from different files stay apart) and the trials are ordered by id, as a file lists them;
+    then the split by trial runs on the pool."""
+    from learned_prior.demos import load_demos, trial_id
+
+    paths = [data] if isinstance(data, (str, Path)) else list(data)
+    if not paths:
+        raise ValueError("no data: give at least one demos.h5")
+    files = [load_demos(p) for p in paths]
+    layout = layout_from_demos(files[0])
+    for demos in files[1:]:
+        if demos.header.layout_fingerprint != layout.fingerprint:
+            raise ValueError(f"{demos.path}: skin layout {demos.header.layout_name!r} "
+                             f"({demos.header.layout_fingerprint}) differs from {files[0].path}'s "
+                             f"{layout.name!r} ({layout.fingerprint}); pooled files need one layout")
+    if len(files) == 1:
+        return build_split(files[0], preprocess), layout
+    pooled = []
+    for i, demos in enumerate(files):
+        for t in demos:
+            obj, _, slot = t.id.rpartition("/")
+            if not slot.isdigit() or int(slot) >= POOL_STRIDE:
+                raise ValueError(f"{demos.path}: trial {t.id!r}: pooling needs ids object/k with k < {POOL_STRIDE}")
+            pooled.append(dataclasses.replace(t, id=trial_id(obj, int(slot) + POOL_STRIDE * i),
+                                              attrs={**t.attrs, "pooled_from": str(demos.path)}))
+    pooled.sort(key=lambda t: t.id)
+    return build_split(pooled, preprocess), layout
 
 
 class _Tensors:
@@ -194,7 +222,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     device = resolve_device(cfg.device)
     if split is None:
         if cfg.data is None:
-            raise ValueError("no data: give TrainConfig.data (a demos.h5) or a split")
+            raise ValueError("no data: give TrainConfig.data (a demos.h5, or a list of them) or a split")
         split, file_layout = load_split(cfg.data, cfg.preprocess)
         layout = layout or file_layout
     if layout is None:

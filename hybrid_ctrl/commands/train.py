@@ -1,6 +1,6 @@
 """``hybrid-ctrl train``: train a learned-prior model on demonstrations.
 
-    hybrid-ctrl train --model NAME --data demos.h5 --epochs N --out DIR [--lr 1e-5]
+    hybrid-ctrl train --model NAME --data demos.h5 [more.h5 ...] --epochs N --out DIR [--lr 1e-5]
                       [--batch 100] [--target q_measured|q_commanded] [--no-labels] [--seed S] [--resume]
                       [--device auto|cpu|cuda] [--threads K] [--no-progress]
 
@@ -22,7 +22,8 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("train", help="train a learned-prior model (GCN/MLP) on demonstrations")
     p.add_argument("--model", default="gcn-compact",
                    help="model-i | model-ii | model-iii | model-iv | gcn-compact (default)")
-    p.add_argument("--data", required=True, help="demonstrations (HDF5, from hybrid-ctrl collect)")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="demonstrations (HDF5, from hybrid-ctrl collect); several files are pooled")
     p.add_argument("--epochs", type=int, default=10, help="total epochs (a resumed run stops there too)")
     p.add_argument("--out", default="runs/train", help="output folder: metrics.csv, best.pt, last.pt")
     p.add_argument("--lr", type=float, default=1e-5, help="Adam learning rate (paper: 1e-5)")
@@ -32,6 +33,9 @@ def add_parser(subparsers) -> None:
                         "demonstrator's commanded targets, which hold the squeeze that makes the grip")
     p.add_argument("--no-labels", dest="use_labels", action="store_false",
                    help="the no-label ablation: drop the 6 property labels from the inputs")
+    p.add_argument("--fc", default=None,
+                   help="comma-separated widths of the fully connected layers instead of the model's "
+                        "(e.g. 500,120,50: a CPU-sized head for model-i..iii)")
     p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and the train/validation split")
     p.add_argument("--resume", action="store_true", help="continue DIR/last.pt")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
@@ -40,16 +44,29 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _overrides(args) -> dict:
+    if not args.fc:
+        return {}
+    try:
+        widths = tuple(int(w) for w in args.fc.split(","))
+    except ValueError:
+        raise SystemExit(f"error: --fc: expected comma-separated integers, got {args.fc!r}") from None
+    if not widths or min(widths) < 1:
+        raise SystemExit(f"error: --fc: expected positive widths, got {args.fc!r}")
+    return {"fc": widths}
+
+
 def run(args) -> int:
     from learned_prior.checkpoint import CheckpointError
     from learned_prior.demos import DemoFormatError
     from learned_prior.preprocess import PreprocessConfig
     from learned_prior.train import TrainConfig, train
 
-    cfg = TrainConfig(model=args.model, data=args.data, out=args.out, epochs=args.epochs, lr=args.lr,
+    cfg = TrainConfig(model=args.model, data=args.data[0] if len(args.data) == 1 else list(args.data), out=args.out, epochs=args.epochs, lr=args.lr,
                       batch=args.batch, use_labels=args.use_labels, seed=args.seed, resume=args.resume,
                       device=args.device, progress=args.progress, threads=args.threads,
-                      preprocess=PreprocessConfig(seed=args.seed, target_source=args.target))
+                      preprocess=PreprocessConfig(seed=args.seed, target_source=args.target),
+                      model_overrides=_overrides(args))
     try:
         summary = train(cfg)
     except (DemoFormatError, CheckpointError, ValueError, KeyError) as error:

@@ -54,6 +54,7 @@ def test_shipped_hardware_scenario():
     ("safety: {horizon: 1.5}\n", "safety.horizon", "expected an integer, got 1.5"),
     ("safety: {contact_memory: -0.5}\n", "safety.contact_memory", "expected seconds >= 0, got -0.5"),
     ("scripted: {power_wrap_shapes: [box, cube]}\n", "scripted.power_wrap_shapes[1]", "got 'cube'"),
+    ("scripted: {command_noise: -0.01}\n", "scripted.command_noise", "expected a number >= 0, got -0.01"),
     ("safety: {enabled: maybe}\n", "safety.enabled", "expected true or false, got 'maybe'"),
     ("safety: {limits: no_such_limits.yaml}\n", "safety.limits", "no such limits file 'no_such_limits.yaml'"),
     ("safety: {labels: [heavy]}\n", "safety.labels", "unknown key"),

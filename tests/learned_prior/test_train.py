@@ -137,3 +137,23 @@ def test_cli_train_resume_and_analyze_features_on_a_users_layout(tmp_path, layou
 
     assert main(["train", *common, "--model", "model-v", "--epochs", "1"]) == 2
     assert "no model named 'model-v'" in capsys.readouterr().err
+
+
+def test_several_files_are_pooled_with_their_ids_kept_apart(tmp_path, layout):
+    from learned_prior.train import load_split
+
+    a = write_demos(tmp_path / "clean.h5", Header.from_layout(layout), trials(layout.num_taxels, 4))
+    b = write_demos(tmp_path / "noisy.h5", Header.from_layout(layout), trials(layout.num_taxels, 4))
+    split, got = load_split([a, b], PreprocessConfig(steps=40))
+    assert got.fingerprint == layout.fingerprint
+    assert len(split.trial_ids) == 8 and len(set(split.trial_ids)) == 8  # same ids in both files
+    assert split.trial_ids == sorted(split.trial_ids)  # as one merged file lists them
+    assert {int(t.split("/")[1]) // 1000 for t in split.trial_ids} == {0, 1}  # file 1's slots + 1000
+    assert not set(split.train_trials) & set(split.validation_trials)
+    single, _ = load_split(a, PreprocessConfig(steps=40))
+    assert len(split.train) + len(split.validation) == 2 * (len(single.train) + len(single.validation))
+
+    other = subset_layout(layout, {"index_DP", "thumb_DP", "palm_0"}, "other")
+    c = write_demos(tmp_path / "other.h5", Header.from_layout(other), trials(other.num_taxels, 2))
+    with pytest.raises(ValueError, match="pooled files need one layout"):
+        load_split([a, c], PreprocessConfig(steps=40))
