@@ -157,3 +157,18 @@ def test_several_files_are_pooled_with_their_ids_kept_apart(tmp_path, layout):
     c = write_demos(tmp_path / "other.h5", Header.from_layout(other), trials(other.num_taxels, 2))
     with pytest.raises(ValueError, match="pooled files need one layout"):
         load_split([a, c], PreprocessConfig(steps=40))
+
+
+def test_cli_fc_widths_replace_the_models_head(tmp_path, layout, capsys):
+    from hybrid_ctrl.cli import main
+
+    mine = subset_layout(layout, {"index_DP", "thumb_DP", "palm_0"}, "tiny")
+    data = write_demos(tmp_path / "demos.h5", Header.from_layout(mine), trials(mine.num_taxels, 4))
+    common = ["--data", str(data), "--lr", "1e-3", "--batch", "200", "--no-progress", "--device", "cpu",
+              "--epochs", "1"]
+    assert main(["train", "--model", "model-iii", "--fc", "8,4", "--out", str(tmp_path / "run"), *common]) == 0
+    capsys.readouterr()
+    ckpt = read_checkpoint(tmp_path / "run" / "last.pt")
+    assert list(ckpt["model"]["fc"]) == [8, 4] and list(ckpt["model"]["gcn"]) == [14, 28, 56]
+    with pytest.raises(SystemExit, match="--fc"):
+        main(["train", "--model", "model-iii", "--fc", "8,x", "--out", str(tmp_path / "bad"), *common])
