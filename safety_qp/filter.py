@@ -165,7 +165,8 @@ class SafetyCore:
 
     def step(self, proposal, state, tactile, labels, last_command, memory: Optional[np.ndarray] = None) -> TickResult:
         """One tick. ``memory`` (4, ``MEMORY_WIDTH``) is the contact memory the last tick
-        returned (None: none kept, step 3c off); the result carries the new one."""
+        returned (None, or ``contact_memory = 0``: step 3c off); the result carries the new one
+        (None when off)."""
         last = self.clip(last_command)
         proposal = np.asarray(proposal, dtype=float).reshape(-1)
         q = np.asarray(state, dtype=float).reshape(-1)[:NJ]
@@ -183,7 +184,7 @@ class SafetyCore:
         grip = row.min_grip if (row.min_grip > 0 and forces.total >= self.min_grip_engage * row.min_grip) else 0.0
         hold = forces.force + self.servo_lag_force(forces, q, last) if self.servo_lag else forces.force
         remembered, new_memory = [], None
-        if memory is not None:
+        if memory is not None and self.contact_memory > 0:  # off: no per-tick work, nothing stored
             new_memory, remembered = self.remember(memory, forces, hold, last)
         finger_max = np.minimum(row.finger_max, taxel_bound)
         bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm, finger_max=finger_max,

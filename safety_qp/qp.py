@@ -580,6 +580,25 @@ class SafetyQp:
         self._rho_dirty = dirty
         return info, x, y, iterations, solve_time
 
+    def _read_inputs(self, proposal, q_prev, force: ForceBounds):
+        """The tick's inputs as floats: ``(proposal, q_prev, gain, hold, finger_max, palm,
+        min_grip, total_max, gain_abs)`` (vectors as arrays, per-finger values as lists), or
+        None when one is not finite. One finite number says every input is finite (a NaN or
+        inf anywhere makes the dot product or a sum NaN or inf); where it is not (or it
+        overflowed), the inputs are checked element-wise."""
+        proposal = np.asarray(proposal, dtype=float)
+        q_prev = np.asarray(q_prev, dtype=float)
+        gain = np.asarray(force.gain, dtype=float)
+        hold = np.asarray(force.hold, dtype=float).tolist()
+        finger_max = np.asarray(force.finger_max, dtype=float).tolist()
+        palm, min_grip, total_max = float(force.palm), float(force.min_grip), float(force.total_max)
+        gain_abs = np.abs(gain).dot(self._ones4).tolist()  # per finger
+        check = float(proposal.dot(q_prev)) + sum(hold) + sum(gain_abs) + palm + min_grip
+        limit = sum(finger_max) + total_max
+        if (not math.isfinite(check) or limit != limit) and not self._finite(proposal, q_prev, gain, force):
+            return None
+        return proposal, q_prev, gain, hold, finger_max, palm, min_grip, total_max, gain_abs
+
     def _solve1(self, proposal, q_prev, force: ForceBounds) -> QpResult:
         """``solve`` at H = 1 on OSQP's compiled solver without own row scaling: the same
         arithmetic in the same order as the general path (so the same data, bit for bit, which
@@ -588,19 +607,10 @@ class SafetyQp:
         ufunc with an array operand, ``np.dot`` rather than ``@``), the 4 fingers unrolled in
         scalar Python, the first stage's acceptance (``_run``) inline."""
         s = self.settings
-        proposal = np.asarray(proposal, dtype=float)
-        q_in = np.asarray(q_prev, dtype=float)
-        gain = np.asarray(force.gain, dtype=float)
-        hold_in = np.asarray(force.hold, dtype=float).tolist()
-        fmax_in = np.asarray(force.finger_max, dtype=float).tolist()
-        palm, min_grip, total_max = float(force.palm), float(force.min_grip), float(force.total_max)
-        ga0, ga1, ga2, ga3 = np.abs(gain).dot(self._ones4).tolist()  # per finger
-        # one finite number says every input is finite (see solve)
-        check = float(proposal.dot(q_in)) + sum(hold_in) + (ga0 + ga1 + ga2 + ga3) + palm + min_grip
-        limit = sum(fmax_in) + total_max
-        if not math.isfinite(check) or limit != limit:
-            if not self._finite(proposal, q_in, gain, force):
-                return self.hold(q_in, STATUS_NONFINITE, force)
+        inputs = self._read_inputs(proposal, q_prev, force)
+        if inputs is None:
+            return self.hold(q_prev, STATUS_NONFINITE, force)
+        proposal, q_in, gain, hold_in, fmax_in, palm, min_grip, total_max, (ga0, ga1, ga2, ga3) = inputs
         lower, upper = self.lower, self.upper
         qc = np.maximum(q_in, lower, out=self._qc)
         np.minimum(qc, upper, out=qc)
@@ -744,20 +754,10 @@ class SafetyQp:
         if self._fast1 and self._ext is not None:
             return self._solve1(proposal, q_prev, force)
         s, H = self.settings, self.H
-        proposal = np.asarray(proposal, dtype=float)
-        q_prev = np.asarray(q_prev, dtype=float)
-        gain = np.asarray(force.gain, dtype=float)
-        hold_in = np.asarray(force.hold, dtype=float).tolist()
-        finger_max = np.asarray(force.finger_max, dtype=float).tolist()
-        palm, min_grip, total_max = float(force.palm), float(force.min_grip), float(force.total_max)
-        gain_abs = (np.abs(gain) @ self._ones4).tolist()  # per finger
-        # One finite number says every input is finite (a NaN or inf anywhere makes the dot
-        # product or a sum NaN or inf); where it is not (or it overflowed), check element-wise.
-        check = float(proposal @ q_prev) + sum(hold_in) + sum(gain_abs) + palm + min_grip
-        limit = sum(finger_max) + total_max
-        if not math.isfinite(check) or limit != limit:
-            if not self._finite(proposal, q_prev, gain, force):
-                return self.hold(q_prev, STATUS_NONFINITE, force)
+        inputs = self._read_inputs(proposal, q_prev, force)
+        if inputs is None:
+            return self.hold(q_prev, STATUS_NONFINITE, force)
+        proposal, q_prev, gain, hold_in, finger_max, palm, min_grip, total_max, gain_abs = inputs
         lower, upper = self.lower, self.upper
         q_prev = np.minimum(np.maximum(q_prev, lower), upper)
         hold = [h if h > 0.0 else 0.0 for h in hold_in]
