@@ -10,6 +10,17 @@ before the next:
   shapes, batch 100 for every model (``--train-repeats`` steps, default 20; paper-sized:
   ``--paper-train-repeats``, default 3, after one warm-up step).
 
+For gcn-compact also the batch-1 latency of its ``InferencePlan`` (``learned_prior.inference``:
+the same forward with the normalisation folded into the weights, what ``GcnPolicy`` runs),
+timed right after the plain forward, and its **compute floor**: the plan's multiply-accumulates
+per batch-1 pass (graph-layer transforms N C_in C_out, CSR propagations nnz x C on the side the
+plan propagates, the per-node reduction, the FC layers) over this machine's MAC rate, taken in
+the same run with the same thread count from the p50 of 500 dense sgemms (384 x 112) @
+(112 x 112) (``gcn_compact_compute_floor``: ``floor_ms``, ``plan_p50_over_floor``; the min
+sgemm time is reported beside). The floor is not reachable: the small-channel layers, the
+sparse products and the batch-1 FC layers (matrix-vector products, bound by reading the
+weights) run well below the sgemm's rate.
+
 Also ``GcnPolicy`` with the shipped checkpoint (``learned_prior/data/gcn-compact.pt``):
 ``predict`` (numpy in, numpy out) and one 10 ms tick of a Simulator driving it from constant
 sources, which is what the controller runs every 10 ms; and gcn-compact's six graph layers
@@ -22,8 +33,9 @@ counted as STREAM counts a copy, bytes read + bytes written (2 GiB a copy; the f
 as 1 GiB a copy, half of it, is reported beside). ``model_i_latency_over_bound`` is model-i's
 p50 latency over the bound (and the p99 beside it).
 
-Goals (the ``goals`` section says whether each is met): gcn-compact's batch-1 p99 under 1 ms;
-model-i's latency within 1.15x of the bound.
+Goals (the ``goals`` section says whether each is met): gcn-compact's batch-1 p99 under 1 ms,
+judged on the InferencePlan, the path the policy runs (``gcn_compact_p99_path``; the plain
+forward's p99 beside); model-i's latency within 1.15x of the bound.
 
     python benchmarks/policy.py [--skip-paper-size] [--repeats 200] [--paper-repeats 30]
                                 [--threads K] [--device cpu|cuda] [--layout paper-384]
@@ -45,6 +57,7 @@ import numpy as np
 import torch
 
 from learned_prior.graph import build_graph
+from learned_prior.inference import InferencePlan
 from learned_prior.models import MODELS, build_model, count_parameters, model_config
 from plant.skin_layout import load_layout
 
@@ -52,6 +65,8 @@ PAPER_SIZE = ("model-i", "model-ii", "model-iii")
 GOAL_GCN_COMPACT_P99_MS = 1.0
 GOAL_MODEL_I_OVER_BOUND = 1.15
 COPY_BYTES = 1 << 30
+FLOOR_SGEMM = (384, 112, 112)  # (M, K, N): one of gcn-compact's 112 -> 112 graph-layer transforms
+FLOOR_REPEATS = 500
 TRAIN_BATCH = 100
 EPOCH_SAMPLES = 18410  # the training split's size (for the epoch-time estimate)
 
@@ -126,7 +141,35 @@ def copy_bandwidth(device, nbytes: int = COPY_BYTES, repeats: int = 8) -> dict:
             "counted": "bytes read + bytes written (STREAM's copy), 2 x buffer_bytes per copy"}
 
 
-def bench_model(name, layout, graph, device, repeats, train_repeats, train_warmup, warmup) -> dict:
+def plan_macs(plan: InferencePlan, num_nodes: int) -> dict:
+    """Multiply-accumulates of one batch-1 pass of ``plan``, by part."""
+    adj = plan.adjacency
+    nnz = adj._nnz() if adj.layout == torch.sparse_csr else int(torch.count_nonzero(adj))
+    macs = {"graph_transforms": sum(num_nodes * wt.numel() for wt, _, _ in plan.layers),
+            "propagations": sum(nnz * wt.shape[0 if first else 1] for wt, _, first in plan.layers),
+            "node_reduction": num_nodes * plan.reduce[0].numel() if plan.reduce is not None else 0,
+            "fc_layers": sum(w.numel() for w, _ in plan.head)}
+    macs["total"] = sum(macs.values())
+    macs["propagations_counted"] = f"nnz x C on the side the plan propagates, nnz = {nnz}"
+    return macs
+
+
+def sgemm_rate(device, shape=FLOOR_SGEMM, repeats: int = FLOOR_REPEATS) -> dict:
+    """This machine's multiply-accumulate rate from one dense sgemm (M, K) @ (K, N), p50 of ``repeats``."""
+    m, k, n = shape
+    a, b = torch.rand(m, k, device=device), torch.rand(k, n, device=device)
+    with torch.inference_mode():
+        t = _time(lambda: torch.mm(a, b), repeats, device, warmup=20)
+    return {"sgemm": f"({m}x{k}) @ ({k}x{n}) fp32, torch.mm", "threads": torch.get_num_threads(),
+            "p50_us": round(t["p50_ms"] * 1e3, 1), "min_us": round(t["min_ms"] * 1e3, 1), "repeats": repeats,
+            "gmac_per_s_at_p50": round(m * k * n / (t["p50_ms"] * 1e6), 2),
+            "gmac_per_s_at_min": round(m * k * n / (t["min_ms"] * 1e6), 2)}
+
+
+def bench_model(name, layout, graph, device, repeats, train_repeats, train_warmup, warmup,
+                with_plan: bool = False) -> dict:
+    """Sizes, batch-1 forward latency and training speed; with ``with_plan``, also the batch-1
+    latency of the model's InferencePlan (timed right after the forward) and its MAC count."""
     model = build_model(name, layout, graph=graph).to(device).eval()
     weight_bytes = sum(p.numel() * p.element_size() for p in model.parameters())
     out = {"weight_bytes": weight_bytes,
@@ -138,6 +181,15 @@ def bench_model(name, layout, graph, device, repeats, train_repeats, train_warmu
             model(*x)
 
     out["forward_batch1"] = _time(forward, repeats, device, warmup=warmup)
+    if with_plan:
+        plan = InferencePlan(model)
+
+        def planned():
+            with torch.inference_mode():
+                plan(*x)
+
+        out["plan_batch1"] = _time(planned, repeats, device, warmup=warmup)
+        out["plan_macs_batch1"] = plan_macs(plan, layout.num_taxels)
 
     model.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-5, betas=(0.9, 0.999), eps=1e-8)
@@ -156,6 +208,15 @@ def bench_model(name, layout, graph, device, repeats, train_repeats, train_warmu
                        "epoch_of_%d_samples_s" % EPOCH_SAMPLES:
                            round(train["p50_ms"] * np.ceil(EPOCH_SAMPLES / TRAIN_BATCH) / 1e3, 1)}
     return out  # the model and the optimizer's state go with this frame; the caller collects
+
+
+def compute_floor(entry: dict, rate: dict) -> dict:
+    """gcn-compact's batch-1 compute floor: its plan's MACs at the sgemm's rate (p50)."""
+    macs = entry["plan_macs_batch1"]["total"]
+    floor_ms = macs / (rate["gmac_per_s_at_p50"] * 1e9) * 1e3
+    return {"sgemm_rate": rate, "macs_per_pass": macs, "floor_ms": round(floor_ms, 3),
+            "plan_p50_over_floor": round(entry["plan_batch1"]["p50_ms"] / floor_ms, 2),
+            "forward_p50_over_floor": round(entry["forward_batch1"]["p50_ms"] / floor_ms, 2)}
 
 
 def bench_graph_layers(layout, graph, device, repeats) -> dict:
@@ -283,10 +344,13 @@ def main(argv=None) -> dict:
             entry.update(bench_model(name, layout, graph, device,
                                      args.paper_repeats if paper else args.repeats,
                                      args.paper_train_repeats if paper else args.train_repeats,
-                                     train_warmup=1 if paper else 3, warmup=2 if paper else 10))
+                                     train_warmup=1 if paper else 3, warmup=2 if paper else 10,
+                                     with_plan=name == "gcn-compact"))
             _free(device)  # one model at a time: the last one's weights and Adam state are gone
         report["models"][name] = entry
         print(f"{name}: {json.dumps(entry.get('forward_batch1'))}", file=sys.stderr, flush=True)
+        if name == "gcn-compact":
+            report["gcn_compact_compute_floor"] = compute_floor(entry, sgemm_rate(device))
 
     if bandwidth is not None:
         m1 = report["models"]["model-i"]
@@ -308,10 +372,13 @@ def main(argv=None) -> dict:
     report["gcn_compact_graph_layers_batch1"] = bench_graph_layers(layout, graph, device, args.repeats)
     report["gcn_policy_batch1"] = bench_policy(layout, device, args.repeats)
 
-    compact_p99 = report["models"]["gcn-compact"]["forward_batch1"]["p99_ms"]
+    compact = report["models"]["gcn-compact"]
+    compact_p99 = compact["plan_batch1"]["p99_ms"]
     goals = {"gcn_compact_p99_under_1ms": {
-        "goal": f"gcn-compact batch-1 forward p99 < {GOAL_GCN_COMPACT_P99_MS:g} ms",
-        "p99_ms": compact_p99, "met": bool(compact_p99 < GOAL_GCN_COMPACT_P99_MS)}}
+        "goal": f"gcn-compact batch-1 forward p99 < {GOAL_GCN_COMPACT_P99_MS:g} ms, on the path GcnPolicy runs",
+        "gcn_compact_p99_path": "inference_plan", "p99_ms": compact_p99,
+        "plain_forward_p99_ms": compact["forward_batch1"]["p99_ms"],
+        "met": bool(compact_p99 < GOAL_GCN_COMPACT_P99_MS)}}
     policy = report["gcn_policy_batch1"]
     if "predict" in policy:
         goals["gcn_compact_p99_under_1ms"]["gcn_policy_predict_p99_ms"] = policy["predict"]["p99_ms"]

@@ -50,13 +50,20 @@ class SafetyConfig:
     pair (e.g. ``[heavy, hard, slippery]``: the wrong-label test); the filter then uses that
     label row alone, without the object's per-name overrides. Empty: the object's labels.
     ``contact_memory``: seconds a finger the skin stops reading is still predicted from its last
-    reading (``safety_qp.filter``, step 3c); 0: off."""
+    reading (``safety_qp.filter``, step 3c); 0: off. ``force_rise_time``: seconds a finger's
+    (and the hand's total) force takes at the fastest to rise from 0 to its limit
+    (``safety_qp.filter``, step 4b); 0: no limit on the rise. ``free_finger_rate``: the fraction
+    of the joint rate limit a finger the skin does not read may move at while the hand presses
+    with at least ``free_finger_engage`` of the total limit (step 5b); 1: off."""
 
     enabled: bool = False
     horizon: int = 1
     limits: str = ""
     labels_override: List[str] = field(default_factory=list)
     contact_memory: float = 0.0
+    force_rise_time: float = 0.2
+    free_finger_rate: float = 0.5
+    free_finger_engage: float = 0.5
 
 
 @dataclass
@@ -177,6 +184,15 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
         raise ConfigError(source, "safety.horizon", f"expected an integer >= 1, got {safety.horizon!r}")
     if not safety.contact_memory >= 0:
         raise ConfigError(source, "safety.contact_memory", f"expected seconds >= 0, got {safety.contact_memory!r}")
+    if not 0.0 < safety.free_finger_rate <= 1.0:
+        raise ConfigError(source, "safety.free_finger_rate",
+                          f"expected a fraction in (0, 1], got {safety.free_finger_rate!r}")
+    if not 0.0 <= safety.free_finger_engage:
+        raise ConfigError(source, "safety.free_finger_engage",
+                          f"expected a fraction >= 0 of the total limit, got {safety.free_finger_engage!r}")
+    if not safety.force_rise_time >= 0:
+        raise ConfigError(source, "safety.force_rise_time",
+                          f"expected seconds >= 0, got {safety.force_rise_time!r}")
     if safety.labels_override:
         labels_from_names(safety.labels_override, source, "safety.labels_override")
     if safety.limits:

@@ -36,7 +36,8 @@ weights (1.38 GB in fp32) and model I 352 M parameters in all. Sizes follow the 
 adjacency matrix, ``A_hat @ (X @ W^T) + b``, batched over (B, N, C); it equals PyG's output to
 1e-5 (tested). ``A_hat`` is kept dense (the ``adjacency`` buffer, what training
 differentiates through); when autograd is off on a CPU (``torch.inference_mode()`` or
-``torch.no_grad()``: the policy's tick, validation) the layers multiply by the same matrix in
+``torch.no_grad()``: validation; the policy's tick runs the same CSR products through
+:class:`learned_prior.inference.InferencePlan`) the layers multiply by the same matrix in
 CSR form instead (1,750 non-zeros of 147,456 at N = 384; built from the buffer and cached),
 the same sums over each node's neighbours without the zeros (equal to the dense result in
 float32 in the checks made). Each CSR product is about 8x faster than the dense 384 x 384 one;

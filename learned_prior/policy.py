@@ -15,7 +15,11 @@ Output ports (both read the discrete state, so neither depends directly on an in
 
 A periodic discrete update every ``control_period`` (10 ms, the rate the demonstrations were
 recorded and resampled at) runs one forward pass under ``torch.inference_mode()`` with the
-model's one fixed taxel graph (its normalised adjacency is a buffer of the model). The
+model's one fixed taxel graph (its normalised adjacency is a buffer of the model), through an
+:class:`~learned_prior.inference.InferencePlan` built once in ``__init__`` (the model's forward
+with the normalisation folded into the weights, equal to it to float32 rounding). The plan is a
+snapshot: changing ``policy.model`` afterwards does not change the predictions; build a new
+GcnPolicy instead. The
 network predicts the joint vector 10 steps (0.1 s) ahead (the paper's training target); the
 policy outputs that prediction *directly* as the joint target, as the paper drove the hand
 with it: with the hand's PD gains the measured joints lag the target, which is what a target
@@ -37,6 +41,8 @@ from typing import Optional, Union
 import numpy as np
 import torch
 from pydrake.systems.framework import BasicVector, LeafSystem
+
+from learned_prior.inference import InferencePlan
 
 NJ = 16
 DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "gcn-compact.pt"  # the shipped policy (package data)
@@ -63,6 +69,7 @@ class GcnPolicy(LeafSystem):
         if not 0.0 < blend <= 1.0:
             raise ValueError(f"blend must be in (0, 1], got {blend}")
         self.model = model.to(device).eval()
+        self._plan = InferencePlan(self.model)  # a snapshot: the model must not change after this
         self.device = torch.device(device)
         self.layout = layout
         self.control_period = float(control_period)
@@ -85,7 +92,7 @@ class GcnPolicy(LeafSystem):
             t = torch.as_tensor(np.asarray(tactile, np.float32).reshape(1, self._n, 3), device=self.device)
             j = torch.as_tensor(np.asarray(q, np.float32).reshape(1, NJ), device=self.device)
             l = torch.as_tensor(np.asarray(labels, np.float32).reshape(1, 6), device=self.device)
-            return self.model(t, j, l)[0].double().cpu().numpy()
+            return self._plan(t, j, l)[0].double().cpu().numpy()
 
     def _inputs(self, context):
         return (self._state.Eval(context)[:NJ], self._tactile.Eval(context), self._labels.Eval(context))

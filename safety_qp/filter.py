@@ -29,8 +29,18 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
 4. the per-finger bound is ``min(finger_max, taxel_max / largest taxel share)``; the minimum
    grip engages only once the hand already presses with ``min_grip_engage * min_grip`` (an
    object is held), so an approaching finger is not pushed into a first touch;
+4b. (``force_rise_time``, default 0.2 s) the finger and total bounds limit the force's rise per
+   tick (:meth:`SafetyCore.rise_bounds`): the force model is quasi-static, and a finger stepping
+   fast into its contact presses harder than it predicts;
 5. the QP; a failed solve holds the last command (never a force increase: the predicted force
-   of holding is the force now) and is reported as a fallback.
+   of holding is the force now) and is reported as a fallback;
+5b. (``free_finger_rate``, default 0.5) while the hand presses with at least
+   ``free_finger_engage`` of the total limit, a finger the skin does not read moves at most that
+   fraction of the rate limit (:meth:`SafetyCore._slow_free_fingers`): it may be pressing where
+   the skin cannot see.
+
+Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials): 4b and 5b take the
+largest measured total over its limit from 1.69 to 1.35 at the same filtered success (23/24).
 """
 
 from __future__ import annotations
@@ -85,7 +95,8 @@ class SafetyCore:
     def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, horizon: int = 1,
                  kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 2.0,
                  min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
-                 servo_lag: bool = True, contact_memory: float = 0.0):
+                 servo_lag: bool = True, contact_memory: float = 0.0, force_rise_time: float = 0.2,
+                 free_finger_rate: float = 0.5, free_finger_engage: float = 0.5):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -102,6 +113,13 @@ class SafetyCore:
         self.contact_memory = float(contact_memory)
         if not self.contact_memory >= 0:
             raise ValueError(f"contact_memory: expected seconds >= 0, got {contact_memory}")
+        self.force_rise_time = float(force_rise_time)
+        if not self.force_rise_time >= 0:
+            raise ValueError(f"force_rise_time: expected seconds >= 0, got {force_rise_time}")
+        self.free_finger_rate = float(free_finger_rate)
+        self.free_finger_engage = float(free_finger_engage)
+        if not 0.0 < self.free_finger_rate <= 1.0:
+            raise ValueError(f"free_finger_rate: expected a fraction in (0, 1], got {free_finger_rate}")
         self._rows = {}
 
     def row_for(self, labels: np.ndarray):
@@ -159,6 +177,29 @@ class SafetyCore:
             remembered.append((i, float(new[i, 1] + g @ (last[j] - new[i, 6:10])), g))
         return new, remembered
 
+    def rise_bounds(self, finger_max: np.ndarray, total_max: float, hold: np.ndarray, palm: float):
+        r"""Step 4b: the finger and total bounds with the force rise limited to one
+        ``force_rise_time`` (t_r) ramp from 0 to the limit: with :math:`\Delta t` the control
+        period,
+
+        .. math::
+
+            U'_i = \min(U_i,\ c_i + U_i \Delta t / t_r), \qquad
+            T' = \min(T,\ F_{palm} + \textstyle\sum_i c_i + T \Delta t / t_r)
+
+        (:math:`c_i` the predicted force of holding the last command). The force model is
+        quasi-static (assumption 1 of :mod:`safety_qp.force_model`): a finger in contact that
+        steps fast presses harder than the model says, by its contact's damping and the
+        object's motion. Measured on the sponge: a command held back by the total limit and then
+        released returned in one tick (0.016 rad), the total went 1.5 -> 4.5 N within 20 ms and
+        the clamp-release cycle repeated every 40-60 ms. Holding (the last command) stays
+        feasible: :math:`c_i \le U'_i`; a force over its limit still has to fall (the QP's
+        relaxation raises a bound only to what the joints can reach)."""
+        frac = self.control_period / self.force_rise_time
+        finger = np.minimum(finger_max, hold + finger_max * frac)
+        total = min(float(total_max), float(palm + hold.sum() + total_max * frac))
+        return finger, total
+
     def clip(self, q: np.ndarray) -> np.ndarray:
         q = np.nan_to_num(np.asarray(q, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
         return np.clip(q, self.lower, self.upper)
@@ -187,16 +228,45 @@ class SafetyCore:
         if memory is not None and self.contact_memory > 0:  # off: no per-tick work, nothing stored
             new_memory, remembered = self.remember(memory, forces, hold, last)
         finger_max = np.minimum(row.finger_max, taxel_bound)
-        bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm, finger_max=finger_max,
-                             total_max=row.total_max, min_grip=grip)
+        finger_bound, total_bound = finger_max, row.total_max
+        if self.force_rise_time > 0:
+            finger_bound, total_bound = self.rise_bounds(finger_bound, total_bound, hold, forces.palm)
+        bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm, finger_max=finger_bound,
+                             total_max=total_bound, min_grip=grip)
         result = self.qp.solve(proposal, last, bounds)
         command, total, clamped = result.command, result.total_force, result.clamped
         if remembered and result.ok:
             command, total, scaled = self._scale_remembered(command, last, remembered, finger_max,
                                                             row.total_max, total)
             clamped = clamped or scaled
+        if (result.ok and self.free_finger_rate < 1.0
+                and forces.total >= self.free_finger_engage * row.total_max):
+            skip = {i for i, _, _ in remembered}
+            command, slowed = self._slow_free_fingers(command, last, forces.in_contact, skip)
+            clamped = clamped or slowed
         return TickResult(command, result.status, not result.ok, clamped, total, row.total_max, index, result,
                           forces, new_memory, len(remembered))
+
+    def _slow_free_fingers(self, command, last, in_contact, skip):
+        r"""Step 5b: while the hand presses with at least ``free_finger_engage`` of the total
+        limit, a finger the skin does not read moves at most ``free_finger_rate`` of the rate
+        limit per tick (its step toward the last command is clipped; both ends lie inside the
+        joint limits, and its force rows are zero, so every bound still holds). Such a finger
+        may be pressing where the skin cannot see (the thumb's unskinned link side) or about to
+        touch: measured on the purse, a thumb read as free closed at the full rate and squeezed
+        the object into the index, which the filter was opening as fast as the rate allowed,
+        to 1.6x the total limit."""
+        command = command.copy()
+        r = self.free_finger_rate * self.qp.settings.rate_limit
+        slowed = False
+        for i in range(4):
+            if in_contact[i] or i in skip:
+                continue
+            j = slice(4 * i, 4 * i + 4)
+            step = np.clip(command[j] - last[j], -r, r)
+            slowed = slowed or bool(np.any(step != command[j] - last[j]))
+            command[j] = last[j] + step
+        return command, slowed
 
     def _scale_remembered(self, command, last, remembered, finger_max, total_max, total):
         r"""Scale each remembered finger's step :math:`\delta = x_i - q_{last,i}` by

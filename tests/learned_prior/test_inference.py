@@ -1,0 +1,85 @@
+"""InferencePlan: the model's forward with the normalisation folded in, and a weight snapshot."""
+import numpy as np
+import pytest
+import torch
+
+from learned_prior.inference import InferencePlan
+from learned_prior.models import build_model
+from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
+
+
+def realistic(batch, seed=0):
+    """tactile 0-3 N with about a third of the taxels untouched, joints in [-0.5, 1.5] rad, 0/1 labels."""
+    g = torch.Generator().manual_seed(seed)
+    tactile = 3 * torch.rand(batch, 384, 3, generator=g)
+    tactile[torch.rand(batch, 384, generator=g) < 0.3] = 0
+    return tactile, 2 * torch.rand(batch, 16, generator=g) - 0.5, torch.rand(batch, 6, generator=g).round()
+
+
+def trained_like(name, layout, use_labels=True, **overrides):
+    """Random weights (non-zero graph biases) and normalisation set from realistic data."""
+    torch.manual_seed(0)
+    model = build_model(name, layout, use_labels, **overrides)
+    with torch.no_grad():
+        for conv in model.convs:
+            torch.nn.init.normal_(conv.bias, std=0.3)
+    tactile, joints, _ = realistic(200, seed=1)
+    model.set_normalization(tactile, joints, 2 * torch.rand(200, 16) - 0.5)
+    return model.eval()
+
+
+@pytest.mark.parametrize("name, overrides", [
+    ("gcn-compact", {}),
+    ("model-iv", {"fc": (64, 32)}),
+    ("model-iii", {"fc": (64, 32)}),
+    ("model-iii", {"gcn": (2, 8, 4), "node_reduction": 3, "fc": (32,)}),  # C_in > C_out: transform first
+])
+@pytest.mark.parametrize("use_labels", [True, False])
+def test_the_plan_equals_the_models_forward(name, overrides, use_labels, layout):
+    model = trained_like(name, layout, use_labels, **overrides)
+    plan = InferencePlan(model)
+    for batch in (1, 5):
+        tactile, joints, labels = realistic(batch, seed=batch)
+        with torch.inference_mode():
+            expected = model(tactile, joints, labels)
+        got = plan(tactile, joints, labels if use_labels else None)
+        assert got.shape == (batch, 16)
+        torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
+        assert (expected - model.target_mean).abs().max() > 1e-2  # the network, not only the target mean
+
+
+def test_labels_are_required_when_the_model_uses_them_and_eval_mode_is(layout):
+    model = trained_like("model-iv", layout, fc=(8,))
+    with pytest.raises(ValueError, match="labels"):
+        InferencePlan(model)(*realistic(1)[:2])
+    with pytest.raises(ValueError, match="eval"):
+        InferencePlan(model.train())
+
+
+def test_the_plan_is_a_snapshot_of_the_weights(layout):
+    model = trained_like("gcn-compact", layout)
+    plan = InferencePlan(model)
+    x = realistic(2)
+    before = plan(*x)
+    with torch.no_grad():  # every kind of state the plan folds, changed in place
+        model.convs[0].weight.mul_(1.5)
+        model.convs[3].bias.add_(0.2)
+        model.reduce.weight.mul_(0.5)
+        model.head[0].weight.mul_(-1)
+        model.adjacency.mul_(0.9)
+    model.set_normalization(*realistic(50, seed=3)[:2], torch.rand(50, 16))
+    with torch.inference_mode():
+        changed = model(*x)
+    assert not torch.allclose(changed, before, atol=1e-3)
+    torch.testing.assert_close(plan(*x), before, atol=0, rtol=0)
+    torch.testing.assert_close(InferencePlan(model)(*x), changed, atol=1e-5, rtol=1e-5)  # rebuilt: follows
+
+
+def test_the_policys_predict_equals_the_shipped_models_forward(layout):
+    policy = GcnPolicy(str(DEFAULT_CHECKPOINT), layout)
+    for seed in range(3):
+        tactile, joints, labels = realistic(1, seed)
+        with torch.inference_mode():
+            expected = policy.model(tactile, joints, labels)[0].numpy()
+        got = policy.predict(joints[0].numpy(), tactile.numpy().reshape(-1), labels[0].numpy())
+        np.testing.assert_allclose(got, expected, atol=1e-5, rtol=0)

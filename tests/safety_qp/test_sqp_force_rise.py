@@ -1,0 +1,89 @@
+"""Step 4b (force rise limit) and step 5b (free fingers slowed while the hand presses) of
+safety_qp.filter, with the real force model and the real OSQP solve."""
+import numpy as np
+import pytest
+
+from safety_qp.filter import SafetyCore
+
+from conftest import press, taxels_on
+from plant.allegro_figures import REVOLUTE_JOINTS
+
+LIGHT_SOFT = np.array([1.0, 0, 0, 1, 1, 0])  # finger limit 2 N, total 4 N
+PERIOD = 0.01
+
+
+def _pinch_state(layout, per_taxel=0.1):
+    """The index tip pressing 5 x ``per_taxel`` N at rest, its command at the servo equilibrium."""
+    q = np.clip(np.zeros(16), [j.lower for j in REVOLUTE_JOINTS], [j.upper for j in REVOLUTE_JOINTS])
+    q[1:4] = (0.6, 0.5, 0.4)
+    return q, np.concatenate([q, np.zeros(16)]), press(layout, {k: per_taxel for k in taxels_on(layout, "link_3_tip", 5)})
+
+
+def _closing(core, q, tactile, amount=0.3):
+    """A proposal that closes the index hard along its force gain."""
+    g = core.force_model.linearise(q, tactile, 1200.0).gain[0]
+    proposal = q.copy()
+    proposal[0:4] += amount * np.sign(g)
+    return proposal
+
+
+@pytest.mark.parametrize("rise_time", [0.2, 0.5])
+def test_a_pressing_finger_gains_at_most_its_limit_times_period_over_rise_time_a_tick(layout, limits, kinematics,
+                                                                                     rise_time):
+    core = SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=rise_time)
+    free = SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=0.0)
+    q, state, tactile = _pinch_state(layout)
+    proposal = _closing(core, q, tactile)
+    ramped, unlimited = core.step(proposal, state, tactile, LIGHT_SOFT, q), free.step(proposal, state, tactile, LIGHT_SOFT, q)
+    now = ramped.forces.force[0] + core.servo_lag_force(ramped.forces, q, q)[0]
+    step = 2.0 * PERIOD / rise_time  # the light-soft row: finger_max 2 N
+    assert not ramped.fallback and ramped.clamped
+    assert ramped.qp.finger_force[0] <= now + step + 1e-6
+    assert ramped.qp.finger_force[0] == pytest.approx(now + step, abs=2e-3)  # the ramp, not less
+    assert unlimited.qp.finger_force[0] > now + 2 * step  # without it the finger jumps further
+    assert np.all(ramped.command >= core.lower) and np.all(ramped.command <= core.upper)
+
+
+def test_the_rise_limit_never_blocks_opening_or_holding(layout, limits, kinematics):
+    core = SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=0.2)
+    q, state, tactile = _pinch_state(layout)
+    hold = core.step(q, state, tactile, LIGHT_SOFT, q)
+    np.testing.assert_allclose(hold.command, q, atol=1e-6)
+    opening = 2 * q - _closing(core, q, tactile, 0.01)  # 10 mrad out of the object
+    tick = core.step(opening, state, tactile, LIGHT_SOFT, q)
+    free = SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=0.0)
+    np.testing.assert_allclose(tick.command, free.step(opening, state, tactile, LIGHT_SOFT, q).command, atol=1e-6)
+    assert not tick.clamped
+    assert tick.qp.finger_force[0] < tick.forces.force[0]
+
+
+def test_over_the_limit_the_force_still_falls(layout, limits, kinematics):
+    core = SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=0.2)
+    q, state, tactile = _pinch_state(layout, per_taxel=0.6)  # 3 N on the index, limit 2 N
+    tick = core.step(_closing(core, q, tactile), state, tactile, LIGHT_SOFT, q)
+    assert not tick.fallback and tick.qp.finger_force[0] < tick.forces.force[0]
+
+
+def test_rise_bounds_follow_the_formula(layout, limits, kinematics):
+    core = SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=0.1)
+    finger, total = core.rise_bounds(np.array([2.0, 2.0, 2.0, 2.0]), 4.0, np.array([0.5, 1.95, 0.0, 0.0]), 0.3)
+    np.testing.assert_allclose(finger, [0.7, 2.0, 0.2, 0.2])  # +10 % of the limit per tick, capped
+    assert total == pytest.approx(min(4.0, 0.3 + 2.45 + 0.4))
+    with pytest.raises(ValueError, match="force_rise_time"):
+        SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=-1.0)
+
+
+def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, limits, kinematics):
+    core = SafetyCore(layout, limits, kinematics=kinematics, free_finger_rate=0.25, free_finger_engage=0.5)
+    rate = core.qp.settings.rate_limit
+    q, state, light = _pinch_state(layout, per_taxel=0.1)  # 0.5 N: under half the 4 N total
+    _, _, firm = _pinch_state(layout, per_taxel=0.44)  # 2.2 N: over half
+    proposal = q.copy()
+    proposal[12:16] += 0.5  # the thumb (read by no taxel) asked to move far
+    loose = core.step(proposal, state, light, LIGHT_SOFT, q)
+    np.testing.assert_allclose(loose.command[12:16] - q[12:16], rate, atol=1e-6)  # full rate
+    pressing = core.step(proposal, state, firm, LIGHT_SOFT, q)
+    np.testing.assert_allclose(pressing.command[12:16] - q[12:16], 0.25 * rate, atol=1e-6)
+    assert pressing.clamped and not pressing.fallback
+    with pytest.raises(ValueError, match="free_finger_rate"):
+        SafetyCore(layout, limits, kinematics=kinematics, free_finger_rate=0.0)
