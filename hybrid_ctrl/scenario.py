@@ -52,9 +52,11 @@ class SafetyConfig:
     ``contact_memory``: seconds a finger the skin stops reading is still predicted from its last
     reading (``safety_qp.filter``, step 3c); 0: off. ``force_rise_time``: seconds a finger's
     (and the hand's total) force takes at the fastest to rise from 0 to its limit
-    (``safety_qp.filter``, step 4b); 0: no limit on the rise. ``free_finger_rate``: the fraction
-    of the joint rate limit a finger the skin does not read may move at while the hand presses
-    with at least ``free_finger_engage`` of the total limit (step 5b); 1: off."""
+    (``safety_qp.filter``, step 4b); 0: no limit on the rise. ``free_finger_speed``: rad/s a
+    finger the skin does not read may move at while the hand presses with at least
+    ``free_finger_engage`` of the total limit (step 5b); off at or above ``max_joint_speed``.
+    ``max_joint_speed``: rad/s, the filter's joint rate limit (times the control period per
+    tick; the Allegro's own velocity limit is 7 rad/s)."""
 
     enabled: bool = False
     horizon: int = 1
@@ -62,8 +64,9 @@ class SafetyConfig:
     labels_override: List[str] = field(default_factory=list)
     contact_memory: float = 0.0
     force_rise_time: float = 0.2
-    free_finger_rate: float = 0.5
+    free_finger_speed: float = 1.0
     free_finger_engage: float = 0.5
+    max_joint_speed: float = 7.0
 
 
 @dataclass
@@ -184,12 +187,15 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
         raise ConfigError(source, "safety.horizon", f"expected an integer >= 1, got {safety.horizon!r}")
     if not safety.contact_memory >= 0:
         raise ConfigError(source, "safety.contact_memory", f"expected seconds >= 0, got {safety.contact_memory!r}")
-    if not 0.0 < safety.free_finger_rate <= 1.0:
-        raise ConfigError(source, "safety.free_finger_rate",
-                          f"expected a fraction in (0, 1], got {safety.free_finger_rate!r}")
+    if not safety.free_finger_speed > 0.0:
+        raise ConfigError(source, "safety.free_finger_speed",
+                          f"expected rad/s > 0, got {safety.free_finger_speed!r}")
     if not 0.0 <= safety.free_finger_engage:
         raise ConfigError(source, "safety.free_finger_engage",
                           f"expected a fraction >= 0 of the total limit, got {safety.free_finger_engage!r}")
+    if not 0.0 < safety.max_joint_speed <= 1e3:
+        raise ConfigError(source, "safety.max_joint_speed",
+                          f"expected rad/s in (0, 1000], got {safety.max_joint_speed!r}")
     if not safety.force_rise_time >= 0:
         raise ConfigError(source, "safety.force_rise_time",
                           f"expected seconds >= 0, got {safety.force_rise_time!r}")

@@ -34,13 +34,16 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
    fast into its contact presses harder than it predicts;
 5. the QP; a failed solve holds the last command (never a force increase: the predicted force
    of holding is the force now) and is reported as a fallback;
-5b. (``free_finger_rate``, default 0.5) while the hand presses with at least
-   ``free_finger_engage`` of the total limit, a finger the skin does not read moves at most that
-   fraction of the rate limit (:meth:`SafetyCore._slow_free_fingers`): it may be pressing where
+5b. (``free_finger_speed``, default 1 rad/s) while the hand presses with at least
+   ``free_finger_engage`` of the total limit, a finger the skin does not read moves at most
+   that fast (:meth:`SafetyCore._slow_free_fingers`): it may be pressing where
    the skin cannot see.
 
-Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials): 4b and 5b take the
-largest measured total over its limit from 1.69 to 1.35 at the same filtered success (23/24).
+Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials, the scripted
+demonstrator): at a 2 rad/s rate limit 4b and 5b take the largest measured total over its limit
+from 1.69 to 1.35 at the same filtered success (23/24); at the default 7 rad/s (the Allegro's
+own limit; at 2 rad/s the shipped policy behind the filter reached 0.36, at 7 rad/s 0.84) it is
+1.46, 23/24.
 """
 
 from __future__ import annotations
@@ -93,10 +96,10 @@ class SafetyCore:
     """
 
     def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, horizon: int = 1,
-                 kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 2.0,
+                 kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 7.0,
                  min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
                  servo_lag: bool = True, contact_memory: float = 0.0, force_rise_time: float = 0.2,
-                 free_finger_rate: float = 0.5, free_finger_engage: float = 0.5):
+                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -116,10 +119,10 @@ class SafetyCore:
         self.force_rise_time = float(force_rise_time)
         if not self.force_rise_time >= 0:
             raise ValueError(f"force_rise_time: expected seconds >= 0, got {force_rise_time}")
-        self.free_finger_rate = float(free_finger_rate)
+        self.free_finger_step = float(free_finger_speed) * self.control_period  # rad per tick
         self.free_finger_engage = float(free_finger_engage)
-        if not 0.0 < self.free_finger_rate <= 1.0:
-            raise ValueError(f"free_finger_rate: expected a fraction in (0, 1], got {free_finger_rate}")
+        if not free_finger_speed > 0.0:
+            raise ValueError(f"free_finger_speed: expected rad/s > 0, got {free_finger_speed}")
         self._rows = {}
 
     def row_for(self, labels: np.ndarray):
@@ -239,7 +242,7 @@ class SafetyCore:
             command, total, scaled = self._scale_remembered(command, last, remembered, finger_max,
                                                             row.total_max, total)
             clamped = clamped or scaled
-        if (result.ok and self.free_finger_rate < 1.0
+        if (result.ok and self.free_finger_step < self.qp.settings.rate_limit
                 and forces.total >= self.free_finger_engage * row.total_max):
             skip = {i for i, _, _ in remembered}
             command, slowed = self._slow_free_fingers(command, last, forces.in_contact, skip)
@@ -249,15 +252,15 @@ class SafetyCore:
 
     def _slow_free_fingers(self, command, last, in_contact, skip):
         r"""Step 5b: while the hand presses with at least ``free_finger_engage`` of the total
-        limit, a finger the skin does not read moves at most ``free_finger_rate`` of the rate
-        limit per tick (its step toward the last command is clipped; both ends lie inside the
+        limit, a finger the skin does not read moves at most ``free_finger_speed`` (rad/s; off at
+        or above the joint rate limit) (its step toward the last command is clipped; both ends lie inside the
         joint limits, and its force rows are zero, so every bound still holds). Such a finger
         may be pressing where the skin cannot see (the thumb's unskinned link side) or about to
         touch: measured on the purse, a thumb read as free closed at the full rate and squeezed
         the object into the index, which the filter was opening as fast as the rate allowed,
         to 1.6x the total limit."""
         command = command.copy()
-        r = self.free_finger_rate * self.qp.settings.rate_limit
+        r = self.free_finger_step
         slowed = False
         for i in range(4):
             if in_contact[i] or i in skip:

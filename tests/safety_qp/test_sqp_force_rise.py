@@ -74,7 +74,7 @@ def test_rise_bounds_follow_the_formula(layout, limits, kinematics):
 
 
 def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, limits, kinematics):
-    core = SafetyCore(layout, limits, kinematics=kinematics, free_finger_rate=0.25, free_finger_engage=0.5)
+    core = SafetyCore(layout, limits, kinematics=kinematics, free_finger_speed=0.5, free_finger_engage=0.5)
     rate = core.qp.settings.rate_limit
     q, state, light = _pinch_state(layout, per_taxel=0.1)  # 0.5 N: under half the 4 N total
     _, _, firm = _pinch_state(layout, per_taxel=0.44)  # 2.2 N: over half
@@ -83,7 +83,7 @@ def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, limits, kin
     loose = core.step(proposal, state, light, LIGHT_SOFT, q)
     np.testing.assert_allclose(loose.command[12:16] - q[12:16], rate, atol=1e-6)  # full rate
     pressing = core.step(proposal, state, firm, LIGHT_SOFT, q)
-    np.testing.assert_allclose(pressing.command[12:16] - q[12:16], 0.25 * rate, atol=1e-6)
+    np.testing.assert_allclose(pressing.command[12:16] - q[12:16], 0.5 * PERIOD, atol=1e-6)  # 0.5 rad/s
     assert pressing.clamped and not pressing.fallback
-    with pytest.raises(ValueError, match="free_finger_rate"):
-        SafetyCore(layout, limits, kinematics=kinematics, free_finger_rate=0.0)
+    with pytest.raises(ValueError, match="free_finger_speed"):
+        SafetyCore(layout, limits, kinematics=kinematics, free_finger_speed=0.0)

@@ -53,13 +53,16 @@ def test_ports(layout, limits, kinematics):
 
 
 def test_joint_and_rate_limits_clamp_a_huge_proposal(layout, limits, kinematics):
-    safety, simulator = build(layout, limits, kinematics, np.full(16, 1e6), Q0, np.zeros(3 * 384))
+    safety, simulator = build(layout, limits, kinematics, np.full(16, 1e6), Q0, np.zeros(3 * 384),
+                              max_joint_speed=2.0)  # slow enough that the rate binds all 10 ticks
     lower, upper = safety.core.lower, safety.core.upper
     command, status = outputs(safety, simulator)
     np.testing.assert_allclose(command, Q0)  # initialised at the measured joint angles
-    simulator.AdvanceTo(0.095)  # ticks at 0, 0.01, ..., 0.09: 10 steps of at most 0.02 rad
+    rate = safety.core.qp.settings.rate_limit  # max_joint_speed x control period
+    assert rate == 2.0 * 0.01
+    simulator.AdvanceTo(0.095)  # ticks at 0, 0.01, ..., 0.09: 10 steps of at most one rate each
     command, status = outputs(safety, simulator)
-    np.testing.assert_allclose(command, np.minimum(Q0 + 10 * 0.02, upper), atol=1e-9)
+    np.testing.assert_allclose(command, np.minimum(Q0 + 10 * rate, upper), atol=1e-9)
     assert status[STATUS_SOLVER] == 1 and status[STATUS_FALLBACK] == 0 and status[STATUS_FALLBACKS] == 0
     assert status[STATUS_LIMIT] == limits.row("light-soft-slippery").total_max
     assert status[STATUS_CLASS] == 3
@@ -84,8 +87,9 @@ def test_clamps_the_force_of_a_pressing_fingertip(layout, limits, kinematics):
     predicted = lin.predict(command, Q0)[0]
     assert row.finger_max - 0.01 < predicted <= row.finger_max  # closes right up to the limit
     assert status[STATUS_PREDICTED_TOTAL] == pytest.approx(predicted, abs=1e-9)
-    assert np.sum(command[1:4] - Q0[1:4]) < 3 * 0.02 - 0.01  # held back: not all at full rate
-    np.testing.assert_allclose(command[5:8], Q0[5:8] + 0.02, atol=1e-9)  # the free finger: full rate
+    rate = safety.core.qp.settings.rate_limit
+    assert np.sum(command[1:4] - Q0[1:4]) < 3 * rate - 0.01  # held back: not all at full rate
+    np.testing.assert_allclose(command[5:8], Q0[5:8] + rate, atol=1e-9)  # the free finger: full rate
     simulator.AdvanceTo(0.5)  # a constant skin: each tick may add what the limit leaves
     command, status = outputs(safety, simulator)
     assert np.all(command >= safety.core.lower) and np.all(command <= safety.core.upper)
