@@ -2,11 +2,14 @@
 
     python benchmarks/safety_closed_loop.py [--trials 3] [--workers 2] [--limits FILE] [--out FILE]
                                             [--parts ratio,wrong_label,force_model]
+                                            [--controller scripted|policy] [--scenario FILE]
 
 Prints JSON (and writes it to ``--out`` if given; nothing else is written):
 
 - ``ratio`` (claims a and b), the 8 training objects x ``--trials`` randomised trials, each with
-  and without the filter: ``max_force_ratio`` is the largest measured total normal force on the
+  and without the filter, the proposals from the scripted demonstrator or, with ``--controller
+  policy``, from the learned policy (the scenario's checkpoint; default the shipped one):
+  ``max_force_ratio`` is the largest measured total normal force on the
   skin (sum of the taxel normals, at every control step) over the total limit of the object's
   limits row (goal <= 1.1, filter on); ``success_rate`` with and without it (goal: the filter
   costs at most 5 points). Per object too.
@@ -306,6 +309,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml), e.g. "
                                                         "one with safety: {contact_memory: 0}")
     parser.add_argument("--parts", default="ratio,wrong_label,force_model")
+    parser.add_argument("--controller", choices=("scripted", "policy"), default="scripted",
+                        help="the proposal's source in the ratio part (policy: the scenario's checkpoint, "
+                             "default the shipped one); the other parts use the demonstrator")
     parser.add_argument("--force-model-objects", default="potato_chip_cylinder,plastic_tube,sponge,mayonnaise,"
                                                           "kitchen_paper",
                         help="objects of the step test (the first is the headline figure)")
@@ -323,10 +329,15 @@ def main(argv=None) -> dict:
                     "trials": args.trials, "seed": args.seed, "workers": args.workers,
                     "limits": args.limits or "safety_qp/data/limits.yaml", "duration": base.duration,
                     "scenario": args.scenario or "sims/default.yaml",
-                    "contact_memory": base.safety.contact_memory}
+                    "controller": args.controller,
+                    "safety": {k: getattr(base.safety, k) for k in
+                               ("horizon", "contact_memory", "force_rise_time", "free_finger_speed",
+                                "free_finger_engage", "max_joint_speed")}}
     tasks = []
     if "ratio" in parts:
-        tasks += closed_loop_tasks(base, objects, args.trials, args.seed)
+        ratio_base = copy.deepcopy(base)
+        ratio_base.controller = args.controller
+        tasks += closed_loop_tasks(ratio_base, objects, args.trials, args.seed)
     if "wrong_label" in parts:
         tasks += wrong_label_tasks(base, args.trials, args.seed)
     rows = _run_all(tasks, args.workers)
