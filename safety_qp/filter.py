@@ -43,7 +43,8 @@ Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials, the scr
 demonstrator): at a 2 rad/s rate limit 4b and 5b take the largest measured total over its limit
 from 1.69 to 1.35 at the same filtered success (23/24); at the default 7 rad/s (the Allegro's
 own limit; at 2 rad/s the shipped policy behind the filter reached 0.36, at 7 rad/s 0.84) it is
-1.46, 23/24.
+1.46, 23/24. Over 10 trials (80 runs) 2.41 -> 2.05 (the sponge), but 75/80 against last
+session's 77/80: the saran wrap loses trials.
 """
 
 from __future__ import annotations
