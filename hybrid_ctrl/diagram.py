@@ -163,7 +163,8 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
             max_joint_speed=scenario.safety.max_joint_speed,
             initial_command=np.asarray(knots[0]), contact_memory=scenario.safety.contact_memory,
             force_rise_time=scenario.safety.force_rise_time,
-            free_finger_speed=scenario.safety.free_finger_speed, free_finger_engage=scenario.safety.free_finger_engage))
+            free_finger_speed=scenario.safety.free_finger_speed, free_finger_engage=scenario.safety.free_finger_engage,
+            contact_finger_speed=scenario.safety.contact_finger_speed))
         builder.Connect(proposal, safety.GetInputPort("proposal"))
         builder.Connect(station_diagram.GetOutputPort("hand.state"), safety.GetInputPort("hand.state"))
         builder.Connect(station_diagram.GetOutputPort("hand.tactile"), safety.GetInputPort("hand.tactile"))

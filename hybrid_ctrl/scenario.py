@@ -67,6 +67,7 @@ class SafetyConfig:
     free_finger_speed: float = 1.0
     free_finger_engage: float = 0.5
     max_joint_speed: float = 7.0
+    contact_finger_speed: float = 2.0
 
 
 @dataclass
@@ -196,6 +197,9 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
     if not 0.0 < safety.max_joint_speed <= 1e3:
         raise ConfigError(source, "safety.max_joint_speed",
                           f"expected rad/s in (0, 1000], got {safety.max_joint_speed!r}")
+    if not safety.contact_finger_speed > 0.0:
+        raise ConfigError(source, "safety.contact_finger_speed",
+                          f"expected rad/s > 0, got {safety.contact_finger_speed!r}")
     if not safety.force_rise_time >= 0:
         raise ConfigError(source, "safety.force_rise_time",
                           f"expected seconds >= 0, got {safety.force_rise_time!r}")

@@ -32,6 +32,8 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
 4b. (``force_rise_time``, default 0.2 s) the finger and total bounds limit the force's rise per
    tick (:meth:`SafetyCore.rise_bounds`): the force model is quasi-static, and a finger stepping
    fast into its contact presses harder than it predicts;
+4d. (``contact_finger_speed``, default 2 rad/s) the joints of a finger the skin reads move at
+   most that fast, the others at ``max_joint_speed`` (the QP's per-joint rates);
 5. the QP; a failed solve holds the last command (never a force increase: the predicted force
    of holding is the force now) and is reported as a fallback;
 5b. (``free_finger_speed``, default 1 rad/s) while the hand presses with at least
@@ -100,7 +102,8 @@ class SafetyCore:
                  kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 7.0,
                  min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
                  servo_lag: bool = True, contact_memory: float = 0.0, force_rise_time: float = 0.2,
-                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5):
+                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5,
+                 contact_finger_speed: float = 2.0):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -122,6 +125,10 @@ class SafetyCore:
             raise ValueError(f"force_rise_time: expected seconds >= 0, got {force_rise_time}")
         self.free_finger_step = float(free_finger_speed) * self.control_period  # rad per tick
         self.free_finger_engage = float(free_finger_engage)
+        if not contact_finger_speed > 0.0:
+            raise ValueError(f"contact_finger_speed: expected rad/s > 0, got {contact_finger_speed}")
+        self.contact_finger_step = min(float(contact_finger_speed) * self.control_period, settings.rate_limit)
+        self._rates_for = None  # the contact pattern the QP's joint rates were set for
         if not free_finger_speed > 0.0:
             raise ValueError(f"free_finger_speed: expected rad/s > 0, got {free_finger_speed}")
         self._rows = {}
@@ -237,6 +244,7 @@ class SafetyCore:
             finger_bound, total_bound = self.rise_bounds(finger_bound, total_bound, hold, forces.palm)
         bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm, finger_max=finger_bound,
                              total_max=total_bound, min_grip=grip)
+        self._set_joint_rates(forces.in_contact)
         result = self.qp.solve(proposal, last, bounds)
         command, total, clamped = result.command, result.total_force, result.clamped
         if remembered and result.ok:
@@ -250,6 +258,18 @@ class SafetyCore:
             clamped = clamped or slowed
         return TickResult(command, result.status, not result.ok, clamped, total, row.total_max, index, result,
                           forces, new_memory, len(remembered))
+
+    def _set_joint_rates(self, in_contact: np.ndarray) -> None:
+        """Step 4d: the joints of a finger the skin reads move at most ``contact_finger_speed``,
+        the others at ``max_joint_speed`` (set on the QP only when the contact pattern changes)."""
+        key = tuple(bool(k) for k in in_contact)
+        if key == self._rates_for:
+            return
+        rates = np.full(NJ, self.qp.settings.rate_limit)
+        for i in np.flatnonzero(in_contact):
+            rates[4 * i:4 * i + 4] = self.contact_finger_step
+        self.qp.set_joint_rates(rates)
+        self._rates_for = key
 
     def _slow_free_fingers(self, command, last, in_contact, skip):
         r"""Step 5b: while the hand presses with at least ``free_finger_engage`` of the total

@@ -393,6 +393,7 @@ class SafetyQp:
         self._contact_mask = {k: np.array(k, dtype=float) for k in itertools.product((False, True), repeat=NF)}
         self._shift = np.minimum(np.arange(1, H + 1), H - 1)  # warm start shifted a step (H > 1)
         self._r16, self._neg_r16 = np.full(NJ, s.rate_limit), np.full(NJ, -s.rate_limit)  # array: cheaper ufunc
+        self._steps = np.arange(1, H + 1)[:, None]
         # H = 1: the gain entries of A as two strided slices of its data (finger rows, total row)
         self._gain_slices = None
         pos, joint = self._gain_pos, self._gain_joint
@@ -749,6 +750,19 @@ class SafetyQp:
         return result
 
     # ------------------------------------------------------------------ one tick
+    def set_joint_rates(self, rate: Optional[np.ndarray]) -> None:
+        r"""Per-joint rate limits (16, rad per step, each in (0, ``rate_limit``]) for the next
+        solves; None: ``rate_limit`` for every joint. They bound the first step's box (the
+        applied command) and the reachable box of every step, :math:`|x_h - q_{prev}| \le
+        (h+1) r_j`; the step-to-step rate rows of H > 1 keep ``rate_limit``."""
+        r = np.full(NJ, self.settings.rate_limit) if rate is None else np.asarray(rate, float)
+        if r.shape != (NJ,) or not (np.all(r > 0) and np.all(r <= self.settings.rate_limit)):
+            raise ValueError(f"joint rates: expected 16 values in (0, {self.settings.rate_limit}], got {r}")
+        np.copyto(self._r16, r)
+        np.negative(self._r16, out=self._neg_r16)
+        self._reach = self._steps * self._r16  # (H, 16)
+        self._neg_reach = -self._reach
+
     def solve(self, proposal: np.ndarray, q_prev: np.ndarray, force: ForceBounds) -> QpResult:
         """Project ``proposal`` (16) given the last command ``q_prev`` (16, within limits)."""
         if self._fast1 and self._ext is not None:
@@ -788,9 +802,8 @@ class SafetyQp:
         d = self._row_scale.tolist() if norm > 0.0 else None
         box_l, box_u = self._box_l, self._box_u
         if H == 1:  # the box rows are the reachable box; scalar Python over the 4 fingers
-            r = s.rate_limit
-            down = np.maximum(lower - q_prev, -r, out=self._box_l0)
-            up = np.minimum(upper - q_prev, r, out=self._box_u0)
+            down = np.maximum(lower - q_prev, self._neg_r16, out=self._box_l0)
+            up = np.minimum(upper - q_prev, self._r16, out=self._box_u0)
             U, T, need = self._limits1(down, up, gj, c, palm_c, finger_max, total_max, min_grip)
             relaxed = T > total_max or any(Ui > f for Ui, f in zip(U, finger_max))
             fin_u = [Ui - margin - ci for Ui, ci in zip(U, c)]

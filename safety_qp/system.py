@@ -59,14 +59,16 @@ class SafetyFilter(LeafSystem):
                  max_joint_speed: float = 7.0, qp_settings: Optional[QpSettings] = None,
                  initial_command: Optional[np.ndarray] = None, kinematics=None,
                  contact_memory: float = 0.0, force_rise_time: float = 0.2,
-                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5):
+                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5,
+                 contact_finger_speed: float = 2.0):
         super().__init__()
         self.core = SafetyCore(layout, limits if limits is not None else load_limits(), object_name,
                                horizon=horizon, kp=kp, control_period=control_period,
                                max_joint_speed=max_joint_speed, qp_settings=qp_settings,
                                kinematics=kinematics, contact_memory=contact_memory,
                                force_rise_time=force_rise_time, free_finger_speed=free_finger_speed,
-                               free_finger_engage=free_finger_engage)
+                               free_finger_engage=free_finger_engage,
+                               contact_finger_speed=contact_finger_speed)
         n = self.core.num_taxels
         self.control_period = float(control_period)
         init = self.core.clip(np.zeros(NJ) if initial_command is None else initial_command)

@@ -222,9 +222,11 @@ def test_markers_show_a_fallback():
 
 
 def test_the_scenario_safety_keys_reach_the_filter(sim_station):
-    scenario = _scenario(force_rise_time=0.5, free_finger_speed=0.3, free_finger_engage=0.7, max_joint_speed=4.0)
+    scenario = _scenario(force_rise_time=0.5, free_finger_speed=0.3, free_finger_engage=0.7, max_joint_speed=4.0,
+                         contact_finger_speed=1.5)
     diagram, handles = _controller_diagram(sim_station.diagram, sim_station.layout, scenario, sim_station.object_spec)
     core = diagram.GetSubsystemByName("safety_filter").core
     assert core.force_rise_time == 0.5 and core.free_finger_engage == 0.7
     assert core.free_finger_step == pytest.approx(0.3 * scenario.control_period)
     assert core.qp.settings.rate_limit == pytest.approx(4.0 * scenario.control_period)
+    assert core.contact_finger_step == pytest.approx(1.5 * scenario.control_period)

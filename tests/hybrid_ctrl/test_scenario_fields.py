@@ -57,6 +57,7 @@ def test_shipped_hardware_scenario():
     ("safety: {free_finger_speed: 0}\n", "safety.free_finger_speed", "expected rad/s > 0, got 0"),
     ("safety: {free_finger_engage: -1}\n", "safety.free_finger_engage", "got -1"),
     ("safety: {max_joint_speed: 0}\n", "safety.max_joint_speed", "expected rad/s in (0, 1000], got 0"),
+    ("safety: {contact_finger_speed: -2}\n", "safety.contact_finger_speed", "expected rad/s > 0, got -2"),
     ("scripted: {power_wrap_shapes: [box, cube]}\n", "scripted.power_wrap_shapes[1]", "got 'cube'"),
     ("scripted: {command_noise: -0.01}\n", "scripted.command_noise", "expected a number >= 0, got -0.01"),
     ("safety: {enabled: maybe}\n", "safety.enabled", "expected true or false, got 'maybe'"),

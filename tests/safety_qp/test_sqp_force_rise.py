@@ -87,3 +87,39 @@ def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, limits, kin
     assert pressing.clamped and not pressing.fallback
     with pytest.raises(ValueError, match="free_finger_speed"):
         SafetyCore(layout, limits, kinematics=kinematics, free_finger_speed=0.0)
+
+
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_per_joint_rates_bound_the_applied_step(joint_limits, horizon):
+    from safety_qp.qp import ForceBounds, QpSettings, SafetyQp
+
+    lower, upper = joint_limits
+    qp = SafetyQp(lower, upper, QpSettings(horizon=horizon, rate_limit=0.07))
+    q = (lower + upper) / 2
+    rates = np.full(16, 0.07)
+    rates[4:8] = 0.02
+    qp.set_joint_rates(rates)
+    result = qp.solve(np.full(16, 1e6), q, ForceBounds(gain=np.zeros((4, 4)), hold=np.zeros(4)))
+    assert result.ok
+    step = result.command - q
+    np.testing.assert_allclose(step[4:8], 0.02, atol=1e-6)  # the slowed finger
+    assert np.all(step <= rates + 1e-9) and step[0:4].max() > 0.05  # the others up to 0.07
+    qp.set_joint_rates(None)
+    again = qp.solve(np.full(16, 1e6), q, ForceBounds(gain=np.zeros((4, 4)), hold=np.zeros(4)))
+    assert (again.command - q)[4:8].min() > 0.05
+    with pytest.raises(ValueError, match="joint rates"):
+        qp.set_joint_rates(np.full(16, 0.1))  # above rate_limit
+
+
+def test_a_finger_in_contact_moves_at_the_contact_speed(layout, limits, kinematics):
+    core = SafetyCore(layout, limits, kinematics=kinematics, max_joint_speed=7.0, contact_finger_speed=2.0)
+    q, state, tactile = _pinch_state(layout, per_taxel=0.35)  # the index presses 1.75 N
+    opening = q.copy()
+    opening[1:4] -= 0.5  # open the index far (no force limit in the way) ...
+    opening[5:8] += 0.5  # ... and close the free middle finger
+    tick = core.step(opening, state, tactile, LIGHT_SOFT, q)
+    assert not tick.fallback
+    np.testing.assert_allclose(tick.command[1:4] - q[1:4], -0.02, atol=1e-6)  # 2 rad/s x 10 ms
+    np.testing.assert_allclose(tick.command[5:8] - q[5:8], 0.07, atol=1e-6)  # 7 rad/s x 10 ms
+    with pytest.raises(ValueError, match="contact_finger_speed"):
+        SafetyCore(layout, limits, kinematics=kinematics, contact_finger_speed=0.0)
