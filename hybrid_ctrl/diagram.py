@@ -44,6 +44,9 @@ from hybrid_ctrl.scripted import JointTrajectorySource, open_posture, scripted_k
 from plant.objects import LABEL_NAMES, ObjectSpec, labels_from_names
 
 STATION_PORTS = ("hand.state", "hand.tactile", "hand.position_command")
+# the scenario's safety keys that are SafetyCore's keyword arguments of the same name
+SAFETY_CORE_KEYS = ("contact_memory", "force_rise_time", "free_finger_speed", "free_finger_engage",
+                    "max_joint_speed", "contact_finger_speed")
 
 
 @dataclass
@@ -160,11 +163,8 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         safety = builder.AddNamedSystem("safety_filter", SafetyFilter(
             layout, load_safety_limits(scenario), limits_object, horizon=scenario.safety.horizon,
             kp=scenario.station.gains.kp, control_period=scenario.control_period,
-            max_joint_speed=scenario.safety.max_joint_speed,
-            initial_command=np.asarray(knots[0]), contact_memory=scenario.safety.contact_memory,
-            force_rise_time=scenario.safety.force_rise_time,
-            free_finger_speed=scenario.safety.free_finger_speed, free_finger_engage=scenario.safety.free_finger_engage,
-            contact_finger_speed=scenario.safety.contact_finger_speed))
+            initial_command=np.asarray(knots[0]),
+            **{key: getattr(scenario.safety, key) for key in SAFETY_CORE_KEYS}))
         builder.Connect(proposal, safety.GetInputPort("proposal"))
         builder.Connect(station_diagram.GetOutputPort("hand.state"), safety.GetInputPort("hand.state"))
         builder.Connect(station_diagram.GetOutputPort("hand.tactile"), safety.GetInputPort("hand.tactile"))

@@ -45,8 +45,8 @@ Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials, the scr
 demonstrator): at a 2 rad/s rate limit 4b and 5b take the largest measured total over its limit
 from 1.69 to 1.35 at the same filtered success (23/24); at the default 7 rad/s (the Allegro's
 own limit; at 2 rad/s the shipped policy behind the filter reached 0.36, at 7 rad/s 0.84) it is
-1.46, 23/24. Over 10 trials (80 runs) 2.41 -> 2.05 (the sponge), but 75/80 against last
-session's 77/80: the saran wrap loses trials.
+1.46, 23/24. Over 10 trials (80 runs), with 4d too, 2.41 -> 2.03 (the sponge), but 75/80
+against last session's 77/80: the saran wrap loses trials.
 """
 
 from __future__ import annotations
@@ -123,14 +123,13 @@ class SafetyCore:
         self.force_rise_time = float(force_rise_time)
         if not self.force_rise_time >= 0:
             raise ValueError(f"force_rise_time: expected seconds >= 0, got {force_rise_time}")
+        for name, speed in (("free_finger_speed", free_finger_speed), ("contact_finger_speed", contact_finger_speed)):
+            if not speed > 0.0:
+                raise ValueError(f"{name}: expected rad/s > 0, got {speed}")
         self.free_finger_step = float(free_finger_speed) * self.control_period  # rad per tick
         self.free_finger_engage = float(free_finger_engage)
-        if not contact_finger_speed > 0.0:
-            raise ValueError(f"contact_finger_speed: expected rad/s > 0, got {contact_finger_speed}")
         self.contact_finger_step = min(float(contact_finger_speed) * self.control_period, settings.rate_limit)
         self._rates_for = None  # the contact pattern the QP's joint rates were set for
-        if not free_finger_speed > 0.0:
-            raise ValueError(f"free_finger_speed: expected rad/s > 0, got {free_finger_speed}")
         self._rows = {}
 
     def row_for(self, labels: np.ndarray):
@@ -274,8 +273,8 @@ class SafetyCore:
     def _slow_free_fingers(self, command, last, in_contact, skip):
         r"""Step 5b: while the hand presses with at least ``free_finger_engage`` of the total
         limit, a finger the skin does not read moves at most ``free_finger_speed`` (rad/s; off at
-        or above the joint rate limit) (its step toward the last command is clipped; both ends lie inside the
-        joint limits, and its force rows are zero, so every bound still holds). Such a finger
+        or above the joint rate limit): its step toward the last command is clipped (both ends lie
+        inside the joint limits, and its force rows are zero, so every bound still holds). Such a finger
         may be pressing where the skin cannot see (the thumb's unskinned link side) or about to
         touch: measured on the purse, a thumb read as free closed at the full rate and squeezed
         the object into the index, which the filter was opening as fast as the rate allowed,

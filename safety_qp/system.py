@@ -42,7 +42,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from safety_qp.filter import MEMORY_WIDTH, SafetyCore, empty_memory
 from safety_qp.limits import LimitsTable, load_limits
-from safety_qp.qp import STATUS_NOT_RUN, QpSettings
+from safety_qp.qp import STATUS_NOT_RUN
 
 NJ = 16
 STATUS_SOLVER, STATUS_FALLBACK, STATUS_FALLBACKS, STATUS_CLAMPED = 0, 1, 2, 3
@@ -55,20 +55,13 @@ class SafetyFilter(LeafSystem):
     """Projects the policy's proposal onto joint, rate and per-label contact-force limits."""
 
     def __init__(self, layout, limits: Optional[LimitsTable] = None, object_name: Optional[str] = None,
-                 horizon: int = 1, kp: float = 3.0, control_period: float = 0.01,
-                 max_joint_speed: float = 7.0, qp_settings: Optional[QpSettings] = None,
-                 initial_command: Optional[np.ndarray] = None, kinematics=None,
-                 contact_memory: float = 0.0, force_rise_time: float = 0.2,
-                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5,
-                 contact_finger_speed: float = 2.0):
+                 control_period: float = 0.01, initial_command: Optional[np.ndarray] = None, **core_options):
+        """``core_options``: :class:`safety_qp.filter.SafetyCore`'s keyword arguments (horizon,
+        kp, max_joint_speed, qp_settings, kinematics, contact_memory and the rules of steps
+        4b-5b), with its defaults."""
         super().__init__()
         self.core = SafetyCore(layout, limits if limits is not None else load_limits(), object_name,
-                               horizon=horizon, kp=kp, control_period=control_period,
-                               max_joint_speed=max_joint_speed, qp_settings=qp_settings,
-                               kinematics=kinematics, contact_memory=contact_memory,
-                               force_rise_time=force_rise_time, free_finger_speed=free_finger_speed,
-                               free_finger_engage=free_finger_engage,
-                               contact_finger_speed=contact_finger_speed)
+                               control_period=control_period, **core_options)
         n = self.core.num_taxels
         self.control_period = float(control_period)
         init = self.core.clip(np.zeros(NJ) if initial_command is None else initial_command)
