@@ -10,9 +10,11 @@ before the next:
   shapes, batch 100 for every model (``--train-repeats`` steps, default 20; paper-sized:
   ``--paper-train-repeats``, default 3, after one warm-up step).
 
-For gcn-compact also the batch-1 latency of its ``InferencePlan`` (``learned_prior.inference``:
-the same forward with the normalisation folded into the weights, what ``GcnPolicy`` runs),
-timed right after the plain forward, and its **compute floor**: the plan's multiply-accumulates
+For gcn-compact and model-i also the batch-1 latency of their ``InferencePlan``
+(``learned_prior.inference``: the same forward with the normalisation folded into the weights)
+and, on a CPU, of its ``NumpyPlan`` (``learned_prior.numpy_inference``: that plan run with numpy,
+what ``GcnPolicy`` runs on a CPU), timed right after the plain forward; for gcn-compact its
+**compute floor**: the plan's multiply-accumulates
 per batch-1 pass (graph-layer transforms N C_in C_out, CSR propagations nnz x C on the side the
 plan propagates, the per-node reduction, the FC layers) over this machine's MAC rate, taken in
 the same run with the same thread count from the p50 of 500 dense sgemms (384 x 112) @
@@ -31,11 +33,12 @@ with the dense ``A_hat`` (training), the CSR one (inference) and PyG's ``GCNConv
 thread count, just before model-i is timed: ``dst.copy_(src)`` on two 1 GiB buffers, best of 8,
 counted as STREAM counts a copy, bytes read + bytes written (2 GiB a copy; the figure counted
 as 1 GiB a copy, half of it, is reported beside). ``model_i_latency_over_bound`` is model-i's
-p50 latency over the bound (and the p99 beside it).
+p50 latency over the bound on the path GcnPolicy would run (``timed_path``; the p99 beside it,
+every path's ratio in ``by_path_p50_over_bound``).
 
 Goals (the ``goals`` section says whether each is met): gcn-compact's batch-1 p99 under 1 ms,
-judged on the InferencePlan, the path the policy runs (``gcn_compact_p99_path``; the plain
-forward's p99 beside); model-i's latency within 1.15x of the bound.
+judged on the path the policy runs (``gcn_compact_p99_path``: the NumpyPlan on a CPU, the
+InferencePlan elsewhere; the plain forward's and the torch plan's p99 beside); model-i's latency within 1.15x of the bound.
 
     python benchmarks/policy.py [--skip-paper-size] [--repeats 200] [--paper-repeats 30]
                                 [--threads K] [--device cpu|cuda] [--layout paper-384]
@@ -58,6 +61,7 @@ import torch
 
 from learned_prior.graph import build_graph
 from learned_prior.inference import InferencePlan
+from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
 from learned_prior.models import MODELS, build_model, count_parameters, model_config
 from plant.skin_layout import load_layout
 
@@ -190,6 +194,12 @@ def bench_model(name, layout, graph, device, repeats, train_repeats, train_warmu
 
         out["plan_batch1"] = _time(planned, repeats, device, warmup=warmup)
         out["plan_macs_batch1"] = plan_macs(plan, layout.num_taxels)
+        if device.type == "cpu":
+            numpy_plan = NumpyPlan(plan)
+            xn = [t[0].numpy() for t in x]
+            out["numpy_plan_batch1"] = _time(lambda: numpy_plan(*xn), repeats, device, warmup=warmup)
+            del numpy_plan
+        del plan
 
     model.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-5, betas=(0.9, 0.999), eps=1e-8)
@@ -216,7 +226,9 @@ def compute_floor(entry: dict, rate: dict) -> dict:
     floor_ms = macs / (rate["gmac_per_s_at_p50"] * 1e9) * 1e3
     return {"sgemm_rate": rate, "macs_per_pass": macs, "floor_ms": round(floor_ms, 3),
             "plan_p50_over_floor": round(entry["plan_batch1"]["p50_ms"] / floor_ms, 2),
-            "forward_p50_over_floor": round(entry["forward_batch1"]["p50_ms"] / floor_ms, 2)}
+            "forward_p50_over_floor": round(entry["forward_batch1"]["p50_ms"] / floor_ms, 2),
+            **({"numpy_plan_p50_over_floor": round(entry["numpy_plan_batch1"]["p50_ms"] / floor_ms, 2)}
+               if "numpy_plan_batch1" in entry else {})}
 
 
 def bench_graph_layers(layout, graph, device, repeats) -> dict:
@@ -313,12 +325,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--train-repeats", type=int, default=20, help="training steps timed per small model")
     parser.add_argument("--paper-train-repeats", type=int, default=3,
                         help="training steps timed per paper-sized model")
-    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch intra-op threads and numpy's BLAS threads (default: theirs)")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--layout", default="paper-384")
     args = parser.parse_args(argv)
-    if args.threads:
+    if args.threads:  # torch's threads and numpy's BLAS threads (NumpyPlan)
         torch.set_num_threads(args.threads)
+        set_blas_threads(args.threads)
     device = torch.device(args.device)
     layout = load_layout(args.layout)
     graph = build_graph(layout)
@@ -345,23 +359,26 @@ def main(argv=None) -> dict:
                                      args.paper_repeats if paper else args.repeats,
                                      args.paper_train_repeats if paper else args.train_repeats,
                                      train_warmup=1 if paper else 3, warmup=2 if paper else 10,
-                                     with_plan=name == "gcn-compact"))
+                                     with_plan=name in ("gcn-compact", "model-i")))
             _free(device)  # one model at a time: the last one's weights and Adam state are gone
         report["models"][name] = entry
         print(f"{name}: {json.dumps(entry.get('forward_batch1'))}", file=sys.stderr, flush=True)
         if name == "gcn-compact":
             report["gcn_compact_compute_floor"] = compute_floor(entry, sgemm_rate(device))
 
+    policy_path = "numpy_plan_batch1" if device.type == "cpu" else "plan_batch1"  # what GcnPolicy runs
     if bandwidth is not None:
         m1 = report["models"]["model-i"]
         bound_ms = m1["weight_bytes"] / (bandwidth["gb_per_s"] * 1e9) * 1e3
-        fwd = m1["forward_batch1"]
+        fwd = m1[policy_path]
         report["model_i_bandwidth_bound"] = {
             "memory_bandwidth": bandwidth, "weight_bytes": m1["weight_bytes"], "bound_ms": round(bound_ms, 2),
-            "model_i_p50_ms": fwd["p50_ms"], "model_i_p99_ms": fwd["p99_ms"],
+            "timed_path": policy_path, "model_i_p50_ms": fwd["p50_ms"], "model_i_p99_ms": fwd["p99_ms"],
             "model_i_latency_over_bound": round(fwd["p50_ms"] / bound_ms, 3),
             "model_i_p99_over_bound": round(fwd["p99_ms"] / bound_ms, 3),
             "model_i_min_over_bound": round(fwd["min_ms"] / bound_ms, 3),
+            "by_path_p50_over_bound": {path: round(m1[path]["p50_ms"] / bound_ms, 3) for path in
+                                       ("forward_batch1", "plan_batch1", "numpy_plan_batch1") if path in m1},
             "with_bandwidth_counting_copied_bytes_once": {
                 "bound_ms": round(2 * bound_ms, 2), "p50_over_bound": round(fwd["p50_ms"] / (2 * bound_ms), 3)}}
         if fwd["p50_ms"] < bound_ms:
@@ -373,11 +390,12 @@ def main(argv=None) -> dict:
     report["gcn_policy_batch1"] = bench_policy(layout, device, args.repeats)
 
     compact = report["models"]["gcn-compact"]
-    compact_p99 = compact["plan_batch1"]["p99_ms"]
+    compact_p99 = compact[policy_path]["p99_ms"]
     goals = {"gcn_compact_p99_under_1ms": {
         "goal": f"gcn-compact batch-1 forward p99 < {GOAL_GCN_COMPACT_P99_MS:g} ms, on the path GcnPolicy runs",
-        "gcn_compact_p99_path": "inference_plan", "p99_ms": compact_p99,
+        "gcn_compact_p99_path": policy_path, "p99_ms": compact_p99,
         "plain_forward_p99_ms": compact["forward_batch1"]["p99_ms"],
+        "torch_plan_p99_ms": compact["plan_batch1"]["p99_ms"],
         "met": bool(compact_p99 < GOAL_GCN_COMPACT_P99_MS)}}
     policy = report["gcn_policy_batch1"]
     if "predict" in policy:
@@ -387,6 +405,7 @@ def main(argv=None) -> dict:
         ratio = report["model_i_bandwidth_bound"]["model_i_latency_over_bound"]
         goals["model_i_within_1.15x_of_bandwidth_bound"] = {
             "goal": f"model-i batch-1 p50 latency <= {GOAL_MODEL_I_OVER_BOUND:g} x weight bytes / copy bandwidth",
+            "path": policy_path,
             "latency_over_bound": ratio,
             "p99_over_bound": report["model_i_bandwidth_bound"]["model_i_p99_over_bound"],
             "met": bool(ratio <= GOAL_MODEL_I_OVER_BOUND)}

@@ -203,8 +203,11 @@ def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, sp
     from hybrid_ctrl.scenario import policy_checkpoint
     from learned_prior.policy import GcnPolicy
 
-    if scenario.policy.threads > 0:
+    if scenario.policy.threads > 0:  # torch's threads and numpy's BLAS threads (NumpyPlan)
+        from learned_prior.numpy_inference import set_blas_threads
+
         torch.set_num_threads(int(scenario.policy.threads))
+        set_blas_threads(int(scenario.policy.threads))
     policy = builder.AddNamedSystem("controller", GcnPolicy(
         str(policy_checkpoint(scenario.policy)), layout, scenario.control_period, blend=scenario.policy.blend))
     planned = np.asarray(planning_spec(scenario, spec).labels, dtype=float)

@@ -77,8 +77,8 @@ class PolicyConfig:
     ``checkpoint``: a checkpoint file (``hybrid-ctrl train`` writes them; relative to the working
     directory); empty: the shipped default ``learned_prior/data/gcn-compact.pt``. ``blend`` in
     (0, 1]: 1 drives the hand with each prediction directly, < 1 low-passes the proposals.
-    ``threads``: torch threads for the forward pass (0: leave torch's default); 1 keeps
-    parallel evaluation workers from oversubscribing the CPU."""
+    ``threads``: threads for the forward pass, torch's and numpy's BLAS (process-wide; 0: leave
+    their defaults); 1 keeps parallel evaluation workers from oversubscribing the CPU."""
 
     checkpoint: str = ""
     blend: float = 1.0

@@ -95,6 +95,9 @@ class InferencePlan:
         linears = [m for m in model.head if isinstance(m, torch.nn.Linear)]
         self.head: List[Tuple[torch.Tensor, torch.Tensor]] = []
         for i, linear in enumerate(linears):
+            if i == 0 and len(linears) > 1:  # only the normalised columns change: fold those in float64
+                self.head.append(_fold_columns(linear, scale, shift, dtype))  # (model-i's FC1: 1.4 GB)
+                continue
             w, b = _f64(linear.weight), _f64(linear.bias)
             if i == 0:
                 w, b = w * scale, b - w @ shift
@@ -136,6 +139,17 @@ class InferencePlan:
             if i < last:
                 x.relu_()
         return x
+
+
+def _fold_columns(linear: torch.nn.Linear, scale: torch.Tensor, shift: torch.Tensor, dtype):
+    """``(W diag(scale), b - W shift)`` for a layer whose input is ``scale * x - shift``: the
+    columns with scale 1 and shift 0 are copied as they are, the others computed in float64."""
+    columns = torch.nonzero((scale != 1) | (shift != 0)).flatten()
+    w = linear.weight.detach().to(dtype, copy=True)
+    part = _f64(w[:, columns])
+    b = _f64(linear.bias) - part @ shift[columns]
+    w[:, columns] = (part * scale[columns]).to(dtype)
+    return w, b.to(dtype)
 
 
 def _f64(t: torch.Tensor) -> torch.Tensor:

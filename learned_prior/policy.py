@@ -17,9 +17,10 @@ A periodic discrete update every ``control_period`` (10 ms, the rate the demonst
 recorded and resampled at) runs one forward pass under ``torch.inference_mode()`` with the
 model's one fixed taxel graph (its normalised adjacency is a buffer of the model), through an
 :class:`~learned_prior.inference.InferencePlan` built once in ``__init__`` (the model's forward
-with the normalisation folded into the weights, equal to it to float32 rounding). The plan is a
-snapshot: changing ``policy.model`` afterwards does not change the predictions; build a new
-GcnPolicy instead. The
+with the normalisation folded into the weights, equal to it to float32 rounding), run on a CPU by
+a :class:`~learned_prior.numpy_inference.NumpyPlan` (the same plan with numpy: at batch 1 torch's
+per-call dispatch is a large part of a pass). The plan is a snapshot: changing ``policy.model``
+afterwards does not change the predictions; build a new GcnPolicy instead. The
 network predicts the joint vector 10 steps (0.1 s) ahead (the paper's training target); the
 policy outputs that prediction *directly* as the joint target, as the paper drove the hand
 with it: with the hand's PD gains the measured joints lag the target, which is what a target
@@ -43,6 +44,7 @@ import torch
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from learned_prior.inference import InferencePlan
+from learned_prior.numpy_inference import NumpyPlan
 
 NJ = 16
 DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "gcn-compact.pt"  # the shipped policy (package data)
@@ -71,6 +73,8 @@ class GcnPolicy(LeafSystem):
         self.model = model.to(device).eval()
         self._plan = InferencePlan(self.model)  # a snapshot: the model must not change after this
         self.device = torch.device(device)
+        cpu32 = self.device.type == "cpu" and self.model.tactile_mean.dtype == torch.float32
+        self._numpy_plan = NumpyPlan(self._plan) if cpu32 else None  # batch 1 on a CPU: numpy
         self.layout = layout
         self.control_period = float(control_period)
         self.blend = float(blend)
@@ -88,6 +92,10 @@ class GcnPolicy(LeafSystem):
 
     def predict(self, q: np.ndarray, tactile: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """One forward pass: q (16,), tactile (3N,) or (N, 3), labels (6,) -> (16,) rad."""
+        if self._numpy_plan is not None:
+            return self._numpy_plan(np.asarray(tactile, np.float32).reshape(self._n, 3),
+                                    np.asarray(q, np.float32).reshape(NJ),
+                                    np.asarray(labels, np.float32).reshape(6)).astype(float)
         with torch.inference_mode():
             t = torch.as_tensor(np.asarray(tactile, np.float32).reshape(1, self._n, 3), device=self.device)
             j = torch.as_tensor(np.asarray(q, np.float32).reshape(1, NJ), device=self.device)

@@ -1,0 +1,124 @@
+r"""``NumpyPlan``: an :class:`~learned_prior.inference.InferencePlan` run with numpy and scipy at
+batch 1 on a CPU, the path :class:`~learned_prior.policy.GcnPolicy` takes there.
+
+The same folded weights (shared with the plan, not copied), the same order of operations: per
+graph layer :math:`h \leftarrow \mathrm{ReLU}((\hat A h) W^\top + b)` (or :math:`\hat A (h
+W^\top) + b` where :math:`C_{in} > C_{out}`), :math:`\hat A` in scipy's CSR; the per-node
+reduction; the flattened node features, joints and labels concatenated; the FC layers as
+matrix-vector products. Equal to the torch plan to float32 rounding
+(``tests/learned_prior/test_numpy_inference.py``).
+
+Why: at batch 1 the work per operation is small (a 384 x 112 x 112 product is ~60 us on two
+threads) and torch's per-call dispatch (~5-10 us for each of ~40 calls) is a large part of a
+pass; numpy's is ~1 us. numpy's matrix-vector product (OpenBLAS) also reads a large weight
+matrix faster than torch's. ``benchmarks/policy.py``, one run on the 2-core VM, batch-1 p50 / p99
+ms: gcn-compact 0.54 / 0.64 against the torch plan's 0.69 / 0.79 (2 threads), 0.73 / 0.78
+against 0.83 / 0.89 (1 thread); model-i 54.3 / 57.2 against 62.3 / 64.8.
+
+Threads: numpy's BLAS keeps its own thread pool beside torch's. :func:`set_blas_threads` sets
+it (through ``threadpoolctl``) the way ``torch.set_num_threads`` sets torch's; the scenario's
+``policy.threads`` sets both. Two pools both spinning on one core slow each other down.
+"""
+
+from __future__ import annotations
+
+from typing import List, Optional, Tuple
+
+import numpy as np
+import scipy.sparse as sp
+import torch
+
+from learned_prior.inference import InferencePlan
+
+
+def set_blas_threads(threads: int) -> None:
+    """numpy's BLAS threads, process-wide (``threadpoolctl``); ``threads`` >= 1."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=int(threads), user_api="blas")
+
+
+def _array(t: torch.Tensor) -> np.ndarray:
+    return t.detach().numpy()  # shares the plan's CPU storage
+
+
+class NumpyPlan:
+    """``plan`` (a CPU, float32 :class:`InferencePlan`) for one sample at a time.
+
+    Every intermediate lives in a buffer made once; the biases are stored tiled to their
+    layer's (N, C) and each ReLU is ``np.maximum`` against a same-shaped zero array: numpy's
+    vectorised loop for two contiguous operands (a 384 x 112 bias add and ReLU ~10 us together
+    against ~32 us with a broadcast bias row and a scalar 0). The buffers make a plan serve one
+    call at a time; the result is a fresh array. (torch's in-place ops on ``from_numpy`` views
+    were faster alone but 40x slower in the pass: torch's OpenMP threads and OpenBLAS's threads
+    waited on each other.)
+    """
+
+    def __init__(self, plan: InferencePlan):
+        tensors = [w for w, _ in plan.head] + ([plan.adjacency] if plan.adjacency is not None else [])
+        if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
+            raise ValueError("NumpyPlan runs a float32 plan on the CPU")
+        self.name, self.use_labels = plan.name, plan.use_labels
+        self.adjacency: Optional[sp.csr_matrix] = None
+        self.layers: List[Tuple[np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray]] = []
+        self.reduce = None
+        self._x = np.empty(plan.head[0][0].shape[1], np.float32)  # the first FC layer's input, written in place
+        if plan.layers:
+            adj = plan.adjacency
+            if adj.layout == torch.sparse_csr:
+                self.adjacency = sp.csr_matrix((_array(adj.values()), _array(adj.col_indices()),
+                                                _array(adj.crow_indices())), shape=tuple(adj.shape))
+            else:
+                self.adjacency = sp.csr_matrix(_array(adj))
+            n = self.adjacency.shape[0]
+            zeros = {}
+            for wt, b, first in plan.layers:
+                shape = (n, wt.shape[1])
+                zero = zeros.setdefault(shape, np.zeros(shape, np.float32))
+                bias = np.ascontiguousarray(np.broadcast_to(_array(b), shape))
+                self.layers.append((_array(wt), bias, first, np.empty(shape, np.float32), zero))
+            features = self._x[:n * (plan.reduce[0].shape[0] if plan.reduce is not None else shape[1])]
+            if plan.reduce is not None:  # (in, out): h (N, in) @ it, straight into the FC input
+                w, b = plan.reduce
+                out = features.reshape(n, -1)
+                bias = np.ascontiguousarray(np.broadcast_to(_array(b), out.shape))
+                self.reduce = (_array(w).T, bias, out, np.zeros(out.shape, np.float32))
+            self._features = features
+        self.head = [(_array(w), _array(b), np.empty(w.shape[0], np.float32)) for w, b in plan.head]
+
+    def __call__(self, tactile: np.ndarray, joints: np.ndarray, labels: Optional[np.ndarray] = None) -> np.ndarray:
+        """tactile (N, 3) N, joints (16,) rad, labels (6,) 0/1 -> (16,) rad, float32."""
+        if self.use_labels and labels is None:
+            raise ValueError(f"{self.name} was built with labels: pass labels (6,)")
+        x = self._x
+        if self.layers:
+            adj, h = self.adjacency, tactile
+            for wt, bias, propagate_first, out, zero in self.layers:
+                if propagate_first:
+                    np.matmul(adj @ h, wt, out=out)
+                else:
+                    out[...] = adj @ (h @ wt)
+                np.add(out, bias, out=out)
+                np.maximum(out, zero, out=out)
+                h = out
+            if self.reduce is not None:
+                w, bias, out, zero = self.reduce
+                np.matmul(h, w, out=out)
+                np.add(out, bias, out=out)
+                np.maximum(out, zero, out=out)
+            else:
+                self._features[...] = h.reshape(-1)
+            k = self._features.size
+        else:
+            k = tactile.size
+            x[:k] = tactile.reshape(-1)
+        x[k:k + joints.size] = joints
+        if self.use_labels:
+            x[k + joints.size:] = labels
+        last = len(self.head) - 1
+        for i, (w, bias, out) in enumerate(self.head):
+            x = np.matmul(w, x, out=out)
+            x += bias
+            if i < last:
+                np.maximum(x, 0.0, out=x)
+        return x.copy()
