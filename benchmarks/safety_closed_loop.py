@@ -46,7 +46,8 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 WRONG_LABELS = ["heavy", "hard", "slippery"]
-RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "compression_peak_mm",
+RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "peak_taxel_normal_force", "palm_share_at_peak",
+            "compression_peak_mm",
             "safety_max_force_ratio", "safety_total_limit", "safety_fallbacks", "safety_clamped_fraction",
             "safety_limits_row", "controller_labels", "safety_labels")
 
@@ -115,21 +116,38 @@ def wrong_label_tasks(base, trials: int, seed: int, name: str = "plastic_tube") 
     return tasks
 
 
-def summarise_ratio(rows: List[dict], objects: Sequence[str]) -> dict:
-    out = {"goal": {"max_force_ratio_filtered": 1.1, "success_cost_points": 5}}
+def _within_taxel_limit(row: dict, taxel_max: float) -> bool:
+    return row["peak_taxel_normal_force"] is not None and row["peak_taxel_normal_force"] <= taxel_max
+
+
+def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float = 3.0) -> dict:
+    """Claims a and b, plus the skin's own limit: ``taxel_max`` (N normal on one taxel, the
+    uSkin manual's) against each run's largest taxel reading, and where the peak total came
+    from (``palm_share_at_peak``: the palm's part of it, which no joint command sets directly)."""
+    out = {"goal": {"max_force_ratio_filtered": 1.1, "success_cost_points": 5}, "taxel_limit": taxel_max}
     for filtered, key in ((True, "filtered"), (False, "unfiltered")):
         mine = [r for r in rows if r["tag"] == ("ratio", filtered)]
+        worst = max((r for r in mine if r["safety_max_force_ratio"] is not None),
+                    key=lambda r: r["safety_max_force_ratio"])
         out[key] = {
             "runs": len(mine),
             "success_rate": sum(bool(r["success"]) for r in mine) / len(mine),
             "errors": sum(1 for r in mine if r.get("error")),
             "max_force_ratio": max(_values(mine, "safety_max_force_ratio")),
             "median_force_ratio": float(np.median(_values(mine, "safety_max_force_ratio"))),
+            "worst_run": {"object": worst["object"], "trial": worst["trial"],
+                          "palm_share_at_peak": worst["palm_share_at_peak"]},
+            "max_taxel_force": max(_values(mine, "peak_taxel_normal_force"), default=None),
+            "runs_over_taxel_limit": sum(1 for r in mine if not _within_taxel_limit(r, taxel_max)),
+            "success_within_taxel_limit_rate": sum(bool(r["success"]) and _within_taxel_limit(r, taxel_max)
+                                                   for r in mine) / len(mine),
         }
         if filtered:
             out[key]["fallbacks"] = sum(r["safety_fallbacks"] or 0 for r in mine)
             out[key]["clamped_fraction_mean"] = float(np.mean([r["safety_clamped_fraction"] for r in mine]))
     out["success_cost_points"] = 100.0 * (out["unfiltered"]["success_rate"] - out["filtered"]["success_rate"])
+    out["success_cost_points_against_unfiltered_within_taxel_limit"] = 100.0 * (
+        out["unfiltered"]["success_within_taxel_limit_rate"] - out["filtered"]["success_rate"])
     per_object = {}
     for name in objects:
         entry = {}
@@ -138,7 +156,9 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str]) -> dict:
             entry[key] = {"success": f"{sum(bool(r['success']) for r in mine)}/{len(mine)}",
                           "max_force_ratio": round(max(_values(mine, "safety_max_force_ratio"), default=np.nan), 3),
                           "peak_total_normal_force": round(max(_values(mine, "peak_total_normal_force"),
-                                                               default=np.nan), 3)}
+                                                               default=np.nan), 3),
+                          "max_taxel_force": round(max(_values(mine, "peak_taxel_normal_force"), default=np.nan), 3),
+                          "runs_over_taxel_limit": sum(1 for r in mine if not _within_taxel_limit(r, taxel_max))}
         entry["total_limit"] = max(_values(mine, "safety_total_limit"), default=None)
         per_object[name] = entry
     out["objects"] = per_object
@@ -319,6 +339,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     from plant.objects import load_catalog
+    from safety_qp.limits import load_limits
 
     parts = {p.strip() for p in args.parts.split(",") if p.strip()}
     base = _base_scenario(args.limits, args.scenario)
@@ -332,7 +353,7 @@ def main(argv=None) -> dict:
                     "controller": args.controller,
                     "safety": {k: getattr(base.safety, k) for k in
                                ("horizon", "contact_memory", "force_rise_time", "free_finger_speed",
-                                "free_finger_engage", "max_joint_speed")}}
+                                "free_finger_engage", "max_joint_speed", "contact_finger_speed")}}
     tasks = []
     if "ratio" in parts:
         ratio_base = copy.deepcopy(base)
@@ -342,7 +363,7 @@ def main(argv=None) -> dict:
         tasks += wrong_label_tasks(base, args.trials, args.seed)
     rows = _run_all(tasks, args.workers)
     if "ratio" in parts:
-        report["ratio"] = summarise_ratio(rows, objects)
+        report["ratio"] = summarise_ratio(rows, objects, load_limits(base.safety.limits or None).taxel_max)
     if "wrong_label" in parts:
         report["wrong_label"] = summarise_wrong_label(rows)
     if "force_model" in parts:

@@ -60,6 +60,13 @@ def policy_summary(scenario: Scenario, status: Optional[np.ndarray]) -> dict:
             "policy_holds": int(status[STATUS_HOLDS, -1]) if status.size else 0}
 
 
+def _palm_share_at_peak(tactile: np.ndarray, fingers: np.ndarray, normal_total: np.ndarray) -> float:
+    """The palm's part of the total normal force at the step where the total peaks (0 if none)."""
+    k = int(np.argmax(normal_total))
+    total = float(normal_total[k])
+    return float(tactile[fingers == "palm", 2, k].sum() / total) if total > 0 else 0.0
+
+
 def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial: int = 0,
                 meshcat=None, record: bool = False) -> dict:
     """Simulate ``scenario`` once (trial ``trial`` of its pose randomisation) and return the
@@ -135,6 +142,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         "lift": float(final_q[6] - spec.half_height),
         **outcome.as_dict(),
         "peak_total_normal_force": float(normal_total.max()),
+        "peak_taxel_normal_force": float(tactile[:, 2, :].max()),
+        "palm_share_at_peak": _palm_share_at_peak(tactile, station.layout.fingers, normal_total),
         "final_total_normal_force": float(normal_total[-1]),
         "soft": spec.soft,
         "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,
