@@ -13,7 +13,7 @@ from typing import Dict, List, Optional
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 
 TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
-              "peak_total_normal_force", "final_total_normal_force", "compression_peak_mm",
+              "peak_total_normal_force", "final_total_normal_force", "peak_taxel_normal_force", "compression_peak_mm",
               "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor")
 
 
@@ -74,6 +74,9 @@ def _mean(values):
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
              progress: bool = True) -> Dict:
     """Run ``trials`` episodes per object; returns per-trial results and success rates."""
+    from hybrid_ctrl.diagram import load_safety_limits
+
+    taxel_max = load_safety_limits(scenario).taxel_max  # the skin's own limit, N on one taxel
     tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
     results = parallel_map(_run_one, tasks, workers, progress, "evaluate", "trial")
     per_object = {}
@@ -87,6 +90,10 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
             "errors": sum(1 for r in rows if r.get("error")),
             "peak_total_normal_force_mean": _mean(r["peak_total_normal_force"] for r in rows),
             "compression_peak_mm_mean": _mean(r["compression_peak_mm"] for r in rows),
+            "peak_taxel_normal_force_max": max((r["peak_taxel_normal_force"] for r in rows
+                                                if r["peak_taxel_normal_force"] is not None), default=None),
+            "trials_over_taxel_limit": sum(1 for r in rows if r["peak_taxel_normal_force"] is not None
+                                           and r["peak_taxel_normal_force"] > taxel_max),
         }
     return {
         "controller": scenario.controller,
@@ -94,6 +101,7 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
            if scenario.controller == "policy" else {}),
         "seed": seed,
         "trials_per_object": trials,
+        "taxel_limit": taxel_max,
         "objects": per_object,
         "success_rate": sum(r["success"] for r in results) / max(1, len(results)),
         "results": results,
@@ -107,12 +115,18 @@ def write_report(report: Dict, path: Optional[Path | str]) -> None:
 
 
 def format_table(report: Dict) -> str:
-    lines = [f"{'object':24s} {'class':32s} {'success':>8s} {'peak F (N)':>11s} {'squeeze (mm)':>13s}"]
+    lines = [f"{'object':24s} {'class':32s} {'success':>8s} {'peak F (N)':>11s} {'squeeze (mm)':>13s} "
+             f"{'taxel max (N)':>14s} {'over taxel limit':>17s}"]
     for name, row in report["objects"].items():
         squeeze = f"{row['compression_peak_mm_mean']:.1f}" if row["compression_peak_mm_mean"] is not None else "-"
         force = f"{row['peak_total_normal_force_mean']:.2f}" if row["peak_total_normal_force_mean"] is not None else "-"
+        taxel = row.get("peak_taxel_normal_force_max")
+        taxel = f"{taxel:.2f}" if taxel is not None else "-"
+        over = f"{row.get('trials_over_taxel_limit', 0)}/{row['trials']}"
         errors = f"  ({row['errors']} failed to simulate)" if row["errors"] else ""
         lines.append(f"{name:24s} {row['label_class']:32s} {row['successes']:>3d}/{row['trials']:<4d} "
-                     f"{force:>11s} {squeeze:>13s}{errors}")
+                     f"{force:>11s} {squeeze:>13s} {taxel:>14s} {over:>17s}{errors}")
+    if "taxel_limit" in report:
+        lines.append(f"taxel max: the hardest-pressed taxel of any trial (the skin's limit: {report['taxel_limit']:g} N)")
     lines.append(f"overall success rate: {report['success_rate']:.3f}")
     return "\n".join(lines)

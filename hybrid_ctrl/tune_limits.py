@@ -30,7 +30,8 @@ from hybrid_ctrl.scenario import Scenario
 
 DEFAULT_SCALES = (0.5, 0.7, 0.85, 1.0, 1.3)
 SCALED_FIELDS = ("finger_max", "total_max")
-RUN_KEYS = ("object", "label_class", "trial", "success", "peak_total_normal_force", "compression_peak_mm",
+RUN_KEYS = ("object", "label_class", "trial", "success", "peak_total_normal_force", "peak_taxel_normal_force",
+            "compression_peak_mm",
             "safety_max_force_ratio", "safety_total_limit", "safety_fallbacks", "safety_clamped_fraction")
 
 
@@ -205,6 +206,7 @@ def sweep(scenario: Scenario, objects: Sequence[str], trials: int, seed: int = 0
                 "errors": sum(1 for r in runs if r.get("error")),
                 "peak_total_normal_force_max": _max(r["peak_total_normal_force"] for r in runs),
                 "peak_total_normal_force_mean": _mean(r["peak_total_normal_force"] for r in runs),
+                "peak_taxel_normal_force_max": _max(r.get("peak_taxel_normal_force") for r in runs),
                 "effective_total_limit": _effective_limit(scaled, key, names),
                 "max_force_ratio": _max(r["safety_max_force_ratio"] for r in runs),
                 "results": runs,

@@ -52,3 +52,7 @@ def test_evaluate_writes_per_trial_results_and_rates(tmp_path, capsys):
     row = report["objects"]["potato_chip_cylinder"]
     assert row["success_rate"] == report["success_rate"] == 0.0  # 1 s is too short to lift
     assert {"palm_distance", "orientation_error_deg", "success"} <= set(report["results"][0])
+    taxels = [r["peak_taxel_normal_force"] for r in report["results"]]
+    assert row["peak_taxel_normal_force_max"] == max(taxels) and report["taxel_limit"] == 3.0
+    assert row["trials_over_taxel_limit"] == sum(t > 3.0 for t in taxels)
+    assert "taxel max (N)" in capsys.readouterr().out
