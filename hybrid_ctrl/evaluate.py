@@ -66,9 +66,16 @@ def parallel_map(function, tasks, workers: int, progress: bool, desc: str, unit:
     return results
 
 
-def _mean(values):
+def mean_present(values):
+    """Mean of the values that are not None (None if there are none)."""
     values = [v for v in values if v is not None]
     return sum(values) / len(values) if values else None
+
+
+def max_present(values):
+    """Largest of the values that are not None (None if there are none)."""
+    values = [v for v in values if v is not None]
+    return max(values) if values else None
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
@@ -88,10 +95,9 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
             "successes": sum(r["success"] for r in rows),
             "success_rate": sum(r["success"] for r in rows) / len(rows),
             "errors": sum(1 for r in rows if r.get("error")),
-            "peak_total_normal_force_mean": _mean(r["peak_total_normal_force"] for r in rows),
-            "compression_peak_mm_mean": _mean(r["compression_peak_mm"] for r in rows),
-            "peak_taxel_normal_force_max": max((r["peak_taxel_normal_force"] for r in rows
-                                                if r["peak_taxel_normal_force"] is not None), default=None),
+            "peak_total_normal_force_mean": mean_present(r["peak_total_normal_force"] for r in rows),
+            "compression_peak_mm_mean": mean_present(r["compression_peak_mm"] for r in rows),
+            "peak_taxel_normal_force_max": max_present(r["peak_taxel_normal_force"] for r in rows),
             "trials_over_taxel_limit": sum(1 for r in rows if r["peak_taxel_normal_force"] is not None
                                            and r["peak_taxel_normal_force"] > taxel_max),
         }

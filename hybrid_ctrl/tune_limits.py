@@ -25,7 +25,7 @@ import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from hybrid_ctrl.evaluate import trial_scenario
+from hybrid_ctrl.evaluate import max_present, mean_present, trial_scenario
 from hybrid_ctrl.scenario import Scenario
 
 DEFAULT_SCALES = (0.5, 0.7, 0.85, 1.0, 1.3)
@@ -139,16 +139,6 @@ def _run_one(task) -> dict:
     return row
 
 
-def _max(values):
-    values = [v for v in values if v is not None]
-    return max(values) if values else None
-
-
-def _mean(values):
-    values = [v for v in values if v is not None]
-    return sum(values) / len(values) if values else None
-
-
 def _tasks(scenario: Scenario, classes: Dict[str, List[str]], scales, trials: int, seed: int,
            base, workdir: Path) -> list:
     tasks = []
@@ -204,11 +194,11 @@ def sweep(scenario: Scenario, objects: Sequence[str], trials: int, seed: int = 0
                 "successes": int(sum(bool(r["success"]) for r in runs)),
                 "success_rate": sum(bool(r["success"]) for r in runs) / len(runs),
                 "errors": sum(1 for r in runs if r.get("error")),
-                "peak_total_normal_force_max": _max(r["peak_total_normal_force"] for r in runs),
-                "peak_total_normal_force_mean": _mean(r["peak_total_normal_force"] for r in runs),
-                "peak_taxel_normal_force_max": _max(r.get("peak_taxel_normal_force") for r in runs),
+                "peak_total_normal_force_max": max_present(r["peak_total_normal_force"] for r in runs),
+                "peak_total_normal_force_mean": mean_present(r["peak_total_normal_force"] for r in runs),
+                "peak_taxel_normal_force_max": max_present(r.get("peak_taxel_normal_force") for r in runs),
                 "effective_total_limit": _effective_limit(scaled, key, names),
-                "max_force_ratio": _max(r["safety_max_force_ratio"] for r in runs),
+                "max_force_ratio": max_present(r["safety_max_force_ratio"] for r in runs),
                 "results": runs,
             }
         chosen, reached = choose_scale({s: v["success_rate"] for s, v in per_scale.items()}, target_success)

@@ -64,12 +64,9 @@ class NumpyPlan:
         self.reduce = None
         self._x = np.empty(plan.head[0][0].shape[1], np.float32)  # the first FC layer's input, written in place
         if plan.layers:
-            adj = plan.adjacency
-            if adj.layout == torch.sparse_csr:
-                self.adjacency = sp.csr_matrix((_array(adj.values()), _array(adj.col_indices()),
-                                                _array(adj.crow_indices())), shape=tuple(adj.shape))
-            else:
-                self.adjacency = sp.csr_matrix(_array(adj))
+            adj = plan.adjacency  # CSR: what the model propagates with on a CPU
+            self.adjacency = sp.csr_matrix((_array(adj.values()), _array(adj.col_indices()),
+                                            _array(adj.crow_indices())), shape=tuple(adj.shape))
             n = self.adjacency.shape[0]
             zeros = {}
             for wt, b, first in plan.layers:

@@ -28,12 +28,15 @@ def trained_like(name, layout, use_labels=True, **overrides):
     return model.eval()
 
 
-@pytest.mark.parametrize("name, overrides", [
+PLAN_CASES = [  # (model name, build overrides): every kind of layer the plans fold and run
     ("gcn-compact", {}),
     ("model-iv", {"fc": (64, 32)}),
     ("model-iii", {"fc": (64, 32)}),
     ("model-iii", {"gcn": (2, 8, 4), "node_reduction": 3, "fc": (32,)}),  # C_in > C_out: transform first
-])
+]
+
+
+@pytest.mark.parametrize("name, overrides", PLAN_CASES)
 @pytest.mark.parametrize("use_labels", [True, False])
 def test_the_plan_equals_the_models_forward(name, overrides, use_labels, layout):
     model = trained_like(name, layout, use_labels, **overrides)

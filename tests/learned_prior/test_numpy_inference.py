@@ -7,15 +7,10 @@ from threadpoolctl import threadpool_info
 from learned_prior.inference import InferencePlan
 from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
 from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
-from test_inference import realistic, trained_like
+from test_inference import PLAN_CASES, realistic, trained_like
 
 
-@pytest.mark.parametrize("name, overrides", [
-    ("gcn-compact", {}),
-    ("model-iv", {"fc": (64, 32)}),
-    ("model-iii", {"fc": (64, 32)}),
-    ("model-iii", {"gcn": (2, 8, 4), "node_reduction": 3, "fc": (32,)}),  # C_in > C_out: transform first
-])
+@pytest.mark.parametrize("name, overrides", PLAN_CASES)
 @pytest.mark.parametrize("use_labels", [True, False])
 def test_the_numpy_plan_equals_the_models_forward(name, overrides, use_labels, layout):
     model = trained_like(name, layout, use_labels, **overrides)
