@@ -353,7 +353,8 @@ def main(argv=None) -> dict:
                     "controller": args.controller,
                     "safety": {k: getattr(base.safety, k) for k in
                                ("horizon", "contact_memory", "force_rise_time", "free_finger_speed",
-                                "free_finger_engage", "max_joint_speed", "contact_finger_speed")}}
+                                "free_finger_engage", "free_finger_ramp", "max_joint_speed",
+                                "contact_finger_speed")}}
     tasks = []
     if "ratio" in parts:
         ratio_base = copy.deepcopy(base)

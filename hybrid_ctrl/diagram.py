@@ -46,7 +46,7 @@ from plant.objects import LABEL_NAMES, ObjectSpec, labels_from_names
 STATION_PORTS = ("hand.state", "hand.tactile", "hand.position_command")
 # the scenario's safety keys that are SafetyCore's keyword arguments of the same name
 SAFETY_CORE_KEYS = ("contact_memory", "force_rise_time", "free_finger_speed", "free_finger_engage",
-                    "max_joint_speed", "contact_finger_speed")
+                    "free_finger_ramp", "max_joint_speed", "contact_finger_speed")
 
 
 @dataclass

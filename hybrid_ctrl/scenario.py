@@ -54,7 +54,11 @@ class SafetyConfig:
     (and the hand's total) force takes at the fastest to rise from 0 to its limit
     (``safety_qp.filter``, step 4b); 0: no limit on the rise. ``free_finger_speed``: rad/s a
     finger the skin does not read may move at while the hand presses with at least
-    ``free_finger_engage`` of the total limit (step 5b); off at or above ``max_joint_speed``.
+    ``free_finger_engage`` of the total limit (step 5b); off at or above ``max_joint_speed``;
+    ``free_finger_ramp`` (at most ``free_finger_engage``): the rate falls linearly from
+    ``max_joint_speed`` at this fraction of the total limit to ``free_finger_speed`` at the
+    engage fraction (equal: a step). A limits row's own ``free_finger_speed``,
+    ``free_finger_ramp`` and ``contact_memory`` replace these for its class (the shipped soft rows).
     ``max_joint_speed``: rad/s, the filter's joint rate limit (times the control period per
     tick; the Allegro's own velocity limit is 7 rad/s)."""
 
@@ -66,6 +70,7 @@ class SafetyConfig:
     force_rise_time: float = 0.2
     free_finger_speed: float = 1.0
     free_finger_engage: float = 0.5
+    free_finger_ramp: float = 0.5
     max_joint_speed: float = 7.0
     contact_finger_speed: float = 2.0
 
@@ -194,6 +199,10 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
     if not 0.0 <= safety.free_finger_engage:
         raise ConfigError(source, "safety.free_finger_engage",
                           f"expected a fraction >= 0 of the total limit, got {safety.free_finger_engage!r}")
+    if not 0.0 <= safety.free_finger_ramp <= safety.free_finger_engage:
+        raise ConfigError(source, "safety.free_finger_ramp",
+                          f"expected a fraction in [0, free_finger_engage = {safety.free_finger_engage!r}] "
+                          f"of the total limit, got {safety.free_finger_ramp!r}")
     if not 0.0 < safety.max_joint_speed <= 1e3:
         raise ConfigError(source, "safety.max_joint_speed",
                           f"expected rad/s in (0, 1000], got {safety.max_joint_speed!r}")

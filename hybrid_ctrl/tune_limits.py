@@ -79,10 +79,10 @@ def limits_yaml(table, header: str = "") -> str:
 
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [f"taxel_max: {_num(table.taxel_max)}", "", "default:",
-              f"  {_fields_text(dataclasses.asdict(table.classes[DEFAULT_KEY]))}", "", "classes:"]
+              f"  {_fields_text(table.classes[DEFAULT_KEY].fields())}", "", "classes:"]
     width = max(len(k) for k in CLASS_KEYS) + 1
     for key in CLASS_KEYS:
-        lines.append(f"  {key + ':':{width}s} {_fields_text(dataclasses.asdict(table.classes[key]))}")
+        lines.append(f"  {key + ':':{width}s} {_fields_text(table.classes[key].fields())}")
     lines.append("")
     if table.objects:
         lines.append("objects:")

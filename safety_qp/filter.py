@@ -39,14 +39,30 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
 5b. (``free_finger_speed``, default 1 rad/s) while the hand presses with at least
    ``free_finger_engage`` of the total limit, a finger the skin does not read moves at most
    that fast (:meth:`SafetyCore._slow_free_fingers`): it may be pressing where
-   the skin cannot see.
+   the skin cannot see. With ``free_finger_ramp`` below the engage fraction the rate falls
+   linearly from the joint rate limit at ``free_finger_ramp`` of the total limit to
+   ``free_finger_speed`` at ``free_finger_engage`` (:meth:`SafetyCore.free_finger_step_at`);
+   at the ramp's default (= engage) it is a step. Measured on the sponge: with the step, a
+   total dipping from 1.52 to 1.47 N (engage 1.5 N) let the thumb's held-back command jump
+   0.07 rad in one tick into the sponge, and the palm went 1.2 to 4.3 N.
+
+A limits row may carry its own ``free_finger_speed``, ``free_finger_ramp`` and
+``contact_memory`` (``safety_qp/data/limits.yaml``); they replace the filter's arguments for
+that class. The shipped soft rows use 0.05 rad/s from 0.35 to 0.5 of the total limit and a
+0.2 s memory: on the sponge (3 N) each new touch adds 1-2.5 N within a tick, most of its limit,
+so a free finger there approaches at a crawl and a finger that lost its reading keeps its
+linearisation for 0.2 s (the touch-release-touch cycle came every 40-60 ms). On the hard
+objects the same rules cost grasps (purse 5/10: a thumb held back lets the box tilt, and it
+closes on the box with the unskinned side of its distal link, which the skin cannot see), so
+their rows keep the filter's.
 
 Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials, the scripted
 demonstrator): at a 2 rad/s rate limit 4b and 5b take the largest measured total over its limit
 from 1.69 to 1.35 at the same filtered success (23/24); at the default 7 rad/s (the Allegro's
 own limit; at 2 rad/s the shipped policy behind the filter reached 0.36, at 7 rad/s 0.84) it is
-1.46, 23/24. Over 10 trials (80 runs), with 4d too, 2.41 -> 2.03 (the sponge), but 75/80
-against last session's 77/80: the saran wrap loses trials.
+1.46, 23/24. Over 10 trials (80 runs), with 4d too, 2.41 -> 2.03 (the sponge); with the soft
+rows' own rules the sponge goes 2.03 -> 1.35 and the largest ratio is the purse's 1.46 (77/80
+filtered, the heavy-hard-slippery row at tune-limits' 1.25 x).
 """
 
 from __future__ import annotations
@@ -103,7 +119,7 @@ class SafetyCore:
                  min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
                  servo_lag: bool = True, contact_memory: float = 0.0, force_rise_time: float = 0.2,
                  free_finger_speed: float = 1.0, free_finger_engage: float = 0.5,
-                 contact_finger_speed: float = 2.0):
+                 contact_finger_speed: float = 2.0, free_finger_ramp: Optional[float] = None):
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -128,6 +144,10 @@ class SafetyCore:
                 raise ValueError(f"{name}: expected rad/s > 0, got {speed}")
         self.free_finger_step = float(free_finger_speed) * self.control_period  # rad per tick
         self.free_finger_engage = float(free_finger_engage)
+        ramp = self.free_finger_engage if free_finger_ramp is None else float(free_finger_ramp)
+        if not 0.0 <= ramp <= self.free_finger_engage:
+            raise ValueError(f"free_finger_ramp: expected a fraction in [0, free_finger_engage], got {free_finger_ramp}")
+        self.free_finger_ramp = ramp
         self.contact_finger_step = min(float(contact_finger_speed) * self.control_period, settings.rate_limit)
         self._rates_for = None  # the contact pattern the QP's joint rates were set for
         self._rows = {}
@@ -164,13 +184,16 @@ class SafetyCore:
             lag[i] = forces.gain[i] @ ((last[j] - q[j]) - a * forces.force[i] / kp[j])
         return np.maximum(lag, 0.0)
 
-    def remember(self, memory: np.ndarray, forces: ForceLinearisation, hold: np.ndarray, last: np.ndarray):
+    def remember(self, memory: np.ndarray, forces: ForceLinearisation, hold: np.ndarray, last: np.ndarray,
+                 window: Optional[float] = None):
         r"""Step 3c: ``(memory after this tick, remembered)``.
 
         Fingers in contact refresh their entry (age 0, the hold force, the gain, ``last``);
         the others age by a control period and, while younger than ``contact_memory``, are
         listed in ``remembered`` as ``(finger, c_i, g_i)`` with :math:`c_i = F^{mem}_i +
-        g^{mem}_i{}^T (q_{last} - q^{mem})` their predicted force at the last command."""
+        g^{mem}_i{}^T (q_{last} - q^{mem})` their predicted force at the last command.
+        ``window``: seconds a finger is remembered (None: ``contact_memory``)."""
+        window = self.contact_memory if window is None else float(window)
         new = np.array(memory, dtype=float, copy=True)
         remembered = []
         for i in range(4):
@@ -179,7 +202,7 @@ class SafetyCore:
                 new[i, 0], new[i, 1], new[i, 2:6], new[i, 6:10] = 0.0, hold[i], forces.gain[i], last[j]
                 continue
             age = new[i, 0] + self.control_period
-            if not (age <= self.contact_memory + 1e-9 and np.isfinite(new[i, 1:]).all()):
+            if not (age <= window + 1e-9 and np.isfinite(new[i, 1:]).all()):
                 new[i, 0] = np.inf
                 continue
             new[i, 0] = age
@@ -235,8 +258,9 @@ class SafetyCore:
         grip = row.min_grip if (row.min_grip > 0 and forces.total >= self.min_grip_engage * row.min_grip) else 0.0
         hold = forces.force + self.servo_lag_force(forces, q, last) if self.servo_lag else forces.force
         remembered, new_memory = [], None
-        if memory is not None and self.contact_memory > 0:  # off: no per-tick work, nothing stored
-            new_memory, remembered = self.remember(memory, forces, hold, last)
+        window = self.contact_memory if row.contact_memory is None else row.contact_memory
+        if memory is not None and window > 0:  # off: no per-tick work, nothing stored
+            new_memory, remembered = self.remember(memory, forces, hold, last, window)
         finger_max = np.minimum(row.finger_max, taxel_bound)
         finger_bound, total_bound = finger_max, row.total_max
         if self.force_rise_time > 0:
@@ -250,10 +274,10 @@ class SafetyCore:
             command, total, scaled = self._scale_remembered(command, last, remembered, finger_max,
                                                             row.total_max, total)
             clamped = clamped or scaled
-        if (result.ok and self.free_finger_step < self.qp.settings.rate_limit
-                and forces.total >= self.free_finger_engage * row.total_max):
+        free_step = self.free_finger_step_at(forces.total, row)
+        if result.ok and free_step < self.qp.settings.rate_limit:
             skip = {i for i, _, _ in remembered}
-            command, slowed = self._slow_free_fingers(command, last, forces.in_contact, skip)
+            command, slowed = self._slow_free_fingers(command, last, forces.in_contact, skip, free_step)
             clamped = clamped or slowed
         return TickResult(command, result.status, not result.ok, clamped, total, row.total_max, index, result,
                           forces, new_memory, len(remembered))
@@ -270,7 +294,26 @@ class SafetyCore:
         self.qp.set_joint_rates(rates)
         self._rates_for = key
 
-    def _slow_free_fingers(self, command, last, in_contact, skip):
+    def free_finger_step_at(self, total: float, row) -> float:
+        r"""Step 5b's rate (rad per tick) for a finger the skin does not read, at the measured
+        total force :math:`F` under limits ``row`` (total limit :math:`T`): the joint rate limit
+        :math:`r` up to :math:`e_0 T` (``free_finger_ramp``), ``free_finger_speed`` :math:`r_f`
+        from :math:`e_1 T` (``free_finger_engage``), linear between:
+        :math:`r - (r - r_f) (F - e_0 T) / ((e_1 - e_0) T)`. The row's own ``free_finger_speed``
+        and ``free_finger_ramp`` (where set) replace the filter's; the ramp is at most
+        :math:`e_1`."""
+        r = self.qp.settings.rate_limit
+        r_free = self.free_finger_step if row.free_finger_speed is None else row.free_finger_speed * self.control_period
+        ramp = self.free_finger_ramp if row.free_finger_ramp is None else min(row.free_finger_ramp,
+                                                                              self.free_finger_engage)
+        high, low = self.free_finger_engage * row.total_max, ramp * row.total_max
+        if r_free >= r or total < low:
+            return r
+        if total >= high:
+            return r_free
+        return r - (r - r_free) * (total - low) / (high - low)
+
+    def _slow_free_fingers(self, command, last, in_contact, skip, r):
         r"""Step 5b: while the hand presses with at least ``free_finger_engage`` of the total
         limit, a finger the skin does not read moves at most ``free_finger_speed`` (rad/s; off at
         or above the joint rate limit): its step toward the last command is clipped (both ends lie
@@ -280,7 +323,6 @@ class SafetyCore:
         the object into the index, which the filter was opening as fast as the rate allowed,
         to 1.6x the total limit."""
         command = command.copy()
-        r = self.free_finger_step
         slowed = False
         for i in range(4):
             if in_contact[i] or i in skip:

@@ -41,6 +41,15 @@ class ClassLimits:
     total_max: float  # most normal force of the whole hand (all taxels, palm included)
     min_grip: float = 0.0  # soft minimum total normal force once grasped; 0 = none
     contact_stiffness: float = 1.5e4  # skin + object, along the normal (force model)
+    # the filter's approach rules for this class (``safety_qp.filter``, steps 3c and 5b);
+    # None: the scenario's value (``safety.free_finger_speed``, ``free_finger_ramp``, ``contact_memory``)
+    free_finger_speed: Optional[float] = None  # rad/s, > 0
+    free_finger_ramp: Optional[float] = None  # fraction of total_max, >= 0
+    contact_memory: Optional[float] = None  # s, >= 0
+
+    def fields(self) -> Dict[str, float]:
+        """The row's fields as written in the YAML (the unset approach rules left out)."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
 
 @dataclass(frozen=True)
@@ -95,6 +104,7 @@ def class_key(labels: Sequence[float], tolerance: float = 1e-6) -> str:
 
 _FIELDS = tuple(f.name for f in dataclasses.fields(ClassLimits))
 _REQUIRED = ("finger_max", "total_max")
+_NON_NEGATIVE = ("min_grip", "free_finger_ramp", "contact_memory")
 
 
 def _number(value, source: str, key: str, positive: bool) -> float:
@@ -112,7 +122,9 @@ def _fields(data, source: str, key: str, partial: bool) -> Dict[str, float]:
     for name, value in data.items():
         if name not in _FIELDS:
             raise ConfigError(source, f"{key}.{name}", f"unknown key (got {value!r}); known keys: {', '.join(_FIELDS)}")
-        out[name] = _number(value, source, f"{key}.{name}", positive=name != "min_grip")
+        out[name] = _number(value, source, f"{key}.{name}", positive=name not in _NON_NEGATIVE)
+        if name == "free_finger_ramp" and out[name] > 1.0:
+            raise ConfigError(source, f"{key}.{name}", f"expected a fraction in [0, 1] of total_max, got {value!r}")
     if not partial:
         for name in _REQUIRED:
             if name not in out:

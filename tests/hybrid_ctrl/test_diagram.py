@@ -123,7 +123,7 @@ def test_wrong_labels_select_that_row(sim_station):
     simulator.AdvanceTo(0.03)
     status = handles.safety.GetOutputPort("status").Eval(handles.safety.GetMyContextFromRoot(simulator.get_context()))
     assert status[STATUS_CLASS] == ALL_KEYS.index("heavy-hard-slippery")
-    assert status[STATUS_LIMIT] == 12.0  # the heavy-hard-slippery row of the shipped table
+    assert status[STATUS_LIMIT] == 15.0  # the heavy-hard-slippery row of the shipped table
 
 
 @pytest.fixture(scope="module")
@@ -223,10 +223,10 @@ def test_markers_show_a_fallback():
 
 def test_the_scenario_safety_keys_reach_the_filter(sim_station):
     scenario = _scenario(force_rise_time=0.5, free_finger_speed=0.3, free_finger_engage=0.7, max_joint_speed=4.0,
-                         contact_finger_speed=1.5)
+                         contact_finger_speed=1.5, free_finger_ramp=0.4)
     diagram, handles = _controller_diagram(sim_station.diagram, sim_station.layout, scenario, sim_station.object_spec)
     core = diagram.GetSubsystemByName("safety_filter").core
-    assert core.force_rise_time == 0.5 and core.free_finger_engage == 0.7
+    assert core.force_rise_time == 0.5 and core.free_finger_engage == 0.7 and core.free_finger_ramp == 0.4
     assert core.free_finger_step == pytest.approx(0.3 * scenario.control_period)
     assert core.qp.settings.rate_limit == pytest.approx(4.0 * scenario.control_period)
     assert core.contact_finger_step == pytest.approx(1.5 * scenario.control_period)

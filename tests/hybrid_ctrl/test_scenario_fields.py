@@ -56,6 +56,8 @@ def test_shipped_hardware_scenario():
     ("safety: {force_rise_time: -0.1}\n", "safety.force_rise_time", "expected seconds >= 0, got -0.1"),
     ("safety: {free_finger_speed: 0}\n", "safety.free_finger_speed", "expected rad/s > 0, got 0"),
     ("safety: {free_finger_engage: -1}\n", "safety.free_finger_engage", "got -1"),
+    ("safety: {free_finger_engage: 0.5, free_finger_ramp: 0.6}\n", "safety.free_finger_ramp",
+     "expected a fraction in [0, free_finger_engage = 0.5] of the total limit, got 0.6"),
     ("safety: {max_joint_speed: 0}\n", "safety.max_joint_speed", "expected rad/s in (0, 1000], got 0"),
     ("safety: {contact_finger_speed: -2}\n", "safety.contact_finger_speed", "expected rad/s > 0, got -2"),
     ("scripted: {power_wrap_shapes: [box, cube]}\n", "scripted.power_wrap_shapes[1]", "got 'cube'"),

@@ -21,6 +21,19 @@ def limits():
 
 
 @pytest.fixture(scope="session")
+def plain_limits(limits):
+    """The shipped table with every row's own approach rules (free_finger_speed,
+    free_finger_ramp, contact_memory) cleared: the filter's arguments then apply to every row."""
+    import dataclasses
+
+    from safety_qp.limits import LimitsTable
+
+    rows = {key: dataclasses.replace(row, free_finger_speed=None, free_finger_ramp=None, contact_memory=None)
+            for key, row in limits.classes.items()}
+    return LimitsTable(classes=rows, taxel_max=limits.taxel_max, objects=limits.objects, source=limits.source)
+
+
+@pytest.fixture(scope="session")
 def kinematics():
     from safety_qp.kinematics import HandKinematics
 

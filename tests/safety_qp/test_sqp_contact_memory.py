@@ -11,8 +11,8 @@ LIGHT_SOFT = np.array([1.0, 0, 0, 1, 1, 0])  # finger limit 2 N, total 4 N
 
 
 @pytest.fixture(scope="module")
-def core(layout, limits, kinematics):
-    return SafetyCore(layout, limits, kinematics=kinematics, contact_memory=0.5)  # 50 ticks
+def core(layout, plain_limits, kinematics):
+    return SafetyCore(layout, plain_limits, kinematics=kinematics, contact_memory=0.5)  # 50 ticks
 
 
 def _touch_then_release(core, layout):
@@ -78,17 +78,36 @@ def test_a_nan_tick_keeps_the_memory(core, layout):
     np.testing.assert_array_equal(tick.memory, memory)
 
 
+def test_a_limits_row_sets_its_own_memory(layout, limits, plain_limits, kinematics):
+    """The shipped soft rows remember a finger for 0.2 s whatever the filter's contact_memory."""
+    row = limits.for_labels(LIGHT_SOFT)
+    assert row.contact_memory == pytest.approx(0.2)
+    by_row = SafetyCore(layout, limits, kinematics=kinematics, contact_memory=0.0)
+    state, last, memory = _touch_then_release(by_row, layout)
+    g = memory[0, 2:6]
+    closing = last.copy()
+    closing[0:4] += 0.3 * np.sign(g)
+    blank = np.zeros(3 * layout.num_taxels)
+    for _ in range(int(round(row.contact_memory / by_row.control_period))):
+        tick = by_row.step(closing, state, blank, LIGHT_SOFT, last, memory)
+        memory = tick.memory
+        assert tick.remembered == 1
+    assert by_row.step(closing, state, blank, LIGHT_SOFT, last, memory).remembered == 0  # expired after 0.2 s
+    off = SafetyCore(layout, plain_limits, kinematics=kinematics, contact_memory=0.0)
+    assert off.step(closing, state, blank, LIGHT_SOFT, last, empty_memory()).memory is None  # no row rule: off
+
+
 def test_negative_memory_is_rejected(layout, limits, kinematics):
     with pytest.raises(ValueError, match="contact_memory"):
         SafetyCore(layout, limits, kinematics=kinematics, contact_memory=-1.0)
 
 
-def test_the_filter_keeps_its_memory_in_the_context(layout, limits, kinematics):
+def test_the_filter_keeps_its_memory_in_the_context(layout, plain_limits, kinematics):
     from pydrake.systems.analysis import Simulator
 
     from safety_qp.system import SafetyFilter
 
-    f = SafetyFilter(layout, limits, kinematics=kinematics, contact_memory=0.5)
+    f = SafetyFilter(layout, plain_limits, kinematics=kinematics, contact_memory=0.5)
     context = f.CreateDefaultContext()
     q = np.zeros(16)
     q[1:4] = (0.6, 0.5, 0.4)

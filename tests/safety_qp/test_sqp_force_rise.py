@@ -73,8 +73,8 @@ def test_rise_bounds_follow_the_formula(layout, limits, kinematics):
         SafetyCore(layout, limits, kinematics=kinematics, force_rise_time=-1.0)
 
 
-def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, limits, kinematics):
-    core = SafetyCore(layout, limits, kinematics=kinematics, free_finger_speed=0.5, free_finger_engage=0.5)
+def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, plain_limits, kinematics):
+    core = SafetyCore(layout, plain_limits, kinematics=kinematics, free_finger_speed=0.5, free_finger_engage=0.5)
     rate = core.qp.settings.rate_limit
     q, state, light = _pinch_state(layout, per_taxel=0.1)  # 0.5 N: under half the 4 N total
     _, _, firm = _pinch_state(layout, per_taxel=0.44)  # 2.2 N: over half
@@ -86,7 +86,7 @@ def test_free_fingers_are_slowed_only_while_the_hand_presses(layout, limits, kin
     np.testing.assert_allclose(pressing.command[12:16] - q[12:16], 0.5 * PERIOD, atol=1e-6)  # 0.5 rad/s
     assert pressing.clamped and not pressing.fallback
     with pytest.raises(ValueError, match="free_finger_speed"):
-        SafetyCore(layout, limits, kinematics=kinematics, free_finger_speed=0.0)
+        SafetyCore(layout, plain_limits, kinematics=kinematics, free_finger_speed=0.0)
 
 
 @pytest.mark.parametrize("horizon", [1, 3])
@@ -111,8 +111,8 @@ def test_per_joint_rates_bound_the_applied_step(joint_limits, horizon):
         qp.set_joint_rates(np.full(16, 0.1))  # above rate_limit
 
 
-def test_a_finger_in_contact_moves_at_the_contact_speed(layout, limits, kinematics):
-    core = SafetyCore(layout, limits, kinematics=kinematics, max_joint_speed=7.0, contact_finger_speed=2.0)
+def test_a_finger_in_contact_moves_at_the_contact_speed(layout, plain_limits, kinematics):
+    core = SafetyCore(layout, plain_limits, kinematics=kinematics, max_joint_speed=7.0, contact_finger_speed=2.0)
     q, state, tactile = _pinch_state(layout, per_taxel=0.35)  # the index presses 1.75 N
     opening = q.copy()
     opening[1:4] -= 0.5  # open the index far (no force limit in the way) ...
@@ -122,4 +122,34 @@ def test_a_finger_in_contact_moves_at_the_contact_speed(layout, limits, kinemati
     np.testing.assert_allclose(tick.command[1:4] - q[1:4], -0.02, atol=1e-6)  # 2 rad/s x 10 ms
     np.testing.assert_allclose(tick.command[5:8] - q[5:8], 0.07, atol=1e-6)  # 7 rad/s x 10 ms
     with pytest.raises(ValueError, match="contact_finger_speed"):
-        SafetyCore(layout, limits, kinematics=kinematics, contact_finger_speed=0.0)
+        SafetyCore(layout, plain_limits, kinematics=kinematics, contact_finger_speed=0.0)
+
+
+def test_the_free_finger_rate_ramps_down_between_ramp_and_engage(layout, limits, plain_limits, kinematics):
+    core = SafetyCore(layout, plain_limits, kinematics=kinematics, free_finger_speed=1.0, free_finger_engage=0.5,
+                      free_finger_ramp=0.25)
+    row = plain_limits.for_labels(LIGHT_SOFT)  # total 4 N: full rate to 1 N, 1 rad/s from 2 N
+    r, slow = core.qp.settings.rate_limit, 1.0 * PERIOD
+    assert core.free_finger_step_at(0.0, row) == r and core.free_finger_step_at(0.99, row) == r
+    assert core.free_finger_step_at(1.5, row) == pytest.approx((r + slow) / 2)  # linear in between
+    assert core.free_finger_step_at(2.0, row) == pytest.approx(slow)
+    assert core.free_finger_step_at(3.9, row) == pytest.approx(slow)
+    cliff = SafetyCore(layout, plain_limits, kinematics=kinematics, free_finger_speed=1.0, free_finger_engage=0.5)
+    assert cliff.free_finger_step_at(1.99, row) == r  # no ramp: engage is a step
+    soft = limits.for_labels(LIGHT_SOFT)  # the shipped soft rows: their own rules
+    assert (soft.free_finger_speed, soft.free_finger_ramp) == (0.05, 0.35)
+    assert core.free_finger_step_at(2.0, soft) == pytest.approx(0.05 * PERIOD)
+    assert core.free_finger_step_at(1.4, soft) == r  # below 0.35 x 4 N
+    with pytest.raises(ValueError, match="free_finger_ramp"):
+        SafetyCore(layout, plain_limits, kinematics=kinematics, free_finger_engage=0.5, free_finger_ramp=0.6)
+
+
+def test_a_soft_row_slows_a_free_finger_to_its_own_speed(layout, limits, kinematics):
+    core = SafetyCore(layout, limits, kinematics=kinematics)  # the filter's 1 rad/s; the row's 0.05
+    q, state, firm = _pinch_state(layout, per_taxel=0.44)  # 2.2 N: over half the 4 N total
+    proposal = q.copy()
+    proposal[12:16] += 0.5  # the thumb (read by no taxel) asked to move far
+    tick = core.step(proposal, state, firm, LIGHT_SOFT, q)
+    np.testing.assert_allclose(tick.command[12:16] - q[12:16], 0.05 * PERIOD, atol=1e-9)
+    hard = core.step(proposal, state, firm, np.array([1.0, 0, 1, 0, 1, 0]), q)  # light-hard: 10 N, 2.2 N < 5 N
+    np.testing.assert_allclose(hard.command[12:16] - q[12:16], core.qp.settings.rate_limit, atol=1e-6)

@@ -32,7 +32,11 @@ def test_shipped_table_has_every_class_and_plausible_values(limits):
         if "soft" in key:
             assert row.total_max <= 6.0
         if "hard" in key:
-            assert row.total_max <= 12.0
+            assert row.total_max <= 15.0  # heavy-hard-slippery: tune-limits' 1.25 x 12 N (README)
+        if "soft" in key:  # the soft rows' own approach rules (safety_qp.filter, steps 3c and 5b)
+            assert row.free_finger_speed > 0 and 0 <= row.free_finger_ramp <= 1 and row.contact_memory > 0
+        elif key != DEFAULT_KEY:
+            assert row.free_finger_speed is None and row.contact_memory is None
         if key.startswith("light") or key == DEFAULT_KEY:
             assert row.min_grip == 0.0
         else:
@@ -111,6 +115,11 @@ def test_error_names_file_key_and_value(tmp_path):
      "classes.medium-soft-slippery", "unknown class"),
     (lambda d: d["default"].pop("total_max"), "default.total_max", "missing"),
     (lambda d: d.update(taxel_max=0), "taxel_max", "0"),
+    (lambda d: d["classes"]["light-soft-slippery"].update(free_finger_speed=0),
+     "classes.light-soft-slippery.free_finger_speed", "expected a positive number, got 0"),
+    (lambda d: d["classes"]["light-soft-slippery"].update(free_finger_ramp=1.5),
+     "classes.light-soft-slippery.free_finger_ramp", "expected a fraction in [0, 1] of total_max, got 1.5"),
+    (lambda d: d.update(objects={"sponge": {"contact_memory": -0.1}}), "objects.sponge.contact_memory", "-0.1"),
     (lambda d: d.update(objects={"sponge": {"total_max": float("nan")}}), "objects.sponge.total_max", "nan"),
     (lambda d: d.update(objects={"sponge": [1, 2]}), "objects.sponge", "[1, 2]"),
 ])
@@ -131,5 +140,16 @@ def test_validation_errors(tmp_path, mutate, key, shown):
 def test_good_document_parses_and_missing_file_is_named(tmp_path):
     table = parse_limits(GOOD, "inline.yaml")
     assert table.row("heavy-soft-slippery").min_grip == 1.0
+    assert table.row("heavy-soft-slippery").free_finger_speed is None  # unset: the filter's own
+    assert "free_finger_speed" not in table.row("heavy-soft-slippery").fields()
+    import copy
+
+    doc = copy.deepcopy(GOOD)
+    doc["classes"]["light-soft-slippery"].update(free_finger_speed=0.05, free_finger_ramp=0.0, contact_memory=0.0)
+    doc["objects"] = {"sponge": {"free_finger_speed": 0.1}}
+    table = parse_limits(doc, "inline.yaml")
+    row = table.row("light-soft-slippery")
+    assert (row.free_finger_speed, row.free_finger_ramp, row.contact_memory) == (0.05, 0.0, 0.0)
+    assert table.row("light-soft-slippery", "sponge").free_finger_speed == 0.1
     with pytest.raises(ConfigError, match="nope.yaml"):
         load_limits(tmp_path / "nope.yaml")

@@ -72,7 +72,8 @@ def test_joint_and_rate_limits_clamp_a_huge_proposal(layout, limits, kinematics)
     assert np.all(command >= lower)
 
 
-def test_clamps_the_force_of_a_pressing_fingertip(layout, limits, kinematics):
+def test_clamps_the_force_of_a_pressing_fingertip(layout, plain_limits, kinematics):
+    limits = plain_limits  # the filter's own approach rules (the soft row's would slow the free middle finger)
     pad = [k for k in taxels_on(layout, "link_3_tip") if layout.normals[k][0] > 0.8][:4]
     tactile = press(layout, {k: 0.6 for k in pad})  # 2.4 N on the index tip; soft limit 2.5 N
     closing = Q0.copy()
