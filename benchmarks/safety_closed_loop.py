@@ -47,6 +47,7 @@ import numpy as np
 
 WRONG_LABELS = ["heavy", "hard", "slippery"]
 RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "peak_taxel_normal_force", "palm_share_at_peak",
+            "peak_unsensed_force", "unsensed_force_at_peak", "unsensed_body_at_peak",
             "compression_peak_mm",
             "safety_max_force_ratio", "safety_total_limit", "safety_fallbacks", "safety_clamped_fraction",
             "safety_limits_row", "controller_labels", "safety_labels")
@@ -123,7 +124,9 @@ def _within_taxel_limit(row: dict, taxel_max: float) -> bool:
 def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float = 3.0) -> dict:
     """Claims a and b, plus the skin's own limit: ``taxel_max`` (N normal on one taxel, the
     uSkin manual's) against each run's largest taxel reading, and where the peak total came
-    from (``palm_share_at_peak``: the palm's part of it, which no joint command sets directly)."""
+    from (``palm_share_at_peak``: the palm's part of it, which no joint command sets directly;
+    ``unsensed_force_at_peak``: contact force on skinned bodies away from every taxel at that
+    tick, which neither the filter nor the ratio sees, and the body carrying most of it)."""
     out = {"goal": {"max_force_ratio_filtered": 1.1, "success_cost_points": 5}, "taxel_limit": taxel_max}
     for filtered, key in ((True, "filtered"), (False, "unfiltered")):
         mine = [r for r in rows if r["tag"] == ("ratio", filtered)]
@@ -136,7 +139,9 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
             "max_force_ratio": max(_values(mine, "safety_max_force_ratio")),
             "median_force_ratio": float(np.median(_values(mine, "safety_max_force_ratio"))),
             "worst_run": {"object": worst["object"], "trial": worst["trial"],
-                          "palm_share_at_peak": worst["palm_share_at_peak"]},
+                          "palm_share_at_peak": worst["palm_share_at_peak"],
+                          "unsensed_force_at_peak": worst.get("unsensed_force_at_peak"),
+                          "unsensed_body_at_peak": worst.get("unsensed_body_at_peak")},
             "max_taxel_force": max(_values(mine, "peak_taxel_normal_force"), default=None),
             "runs_over_taxel_limit": sum(1 for r in mine if not _within_taxel_limit(r, taxel_max)),
             "success_within_taxel_limit_rate": sum(bool(r["success"]) and _within_taxel_limit(r, taxel_max)
@@ -158,7 +163,9 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
                           "peak_total_normal_force": round(max(_values(mine, "peak_total_normal_force"),
                                                                default=np.nan), 3),
                           "max_taxel_force": round(max(_values(mine, "peak_taxel_normal_force"), default=np.nan), 3),
-                          "runs_over_taxel_limit": sum(1 for r in mine if not _within_taxel_limit(r, taxel_max))}
+                          "runs_over_taxel_limit": sum(1 for r in mine if not _within_taxel_limit(r, taxel_max)),
+                          "max_unsensed_force_at_peak": round(max(_values(mine, "unsensed_force_at_peak"),
+                                                                  default=np.nan), 3)}
         entry["total_limit"] = max(_values(mine, "safety_total_limit"), default=None)
         per_object[name] = entry
     out["objects"] = per_object

@@ -67,6 +67,21 @@ def _palm_share_at_peak(tactile: np.ndarray, fingers: np.ndarray, normal_total: 
     return float(tactile[fingers == "palm", 2, k].sum() / total) if total > 0 else 0.0
 
 
+def _unsensed_summary(unsensed: Optional[np.ndarray], body_names, normal_total: np.ndarray) -> dict:
+    """What the skin could not see of the object and the desk (``hand.unsensed_external_force``:
+    per skinned body, the contact force away from its taxels, the hand's self-contacts left out,
+    (3 B, T)): the largest sum over bodies of its magnitude, that sum at the tick of the peak
+    total normal force and the body carrying most of it then (None: none)."""
+    if unsensed is None:
+        return {"peak_unsensed_force": None, "unsensed_force_at_peak": None, "unsensed_body_at_peak": None}
+    per_body = np.linalg.norm(unsensed.reshape(len(body_names), 3, -1), axis=1)  # (B, T)
+    total = per_body.sum(0)
+    k = int(normal_total.argmax())
+    body = body_names[int(per_body[:, k].argmax())] if per_body[:, k].max() > 0 else None
+    return {"peak_unsensed_force": float(total.max()), "unsensed_force_at_peak": float(total[k]),
+            "unsensed_body_at_peak": body}
+
+
 def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial: int = 0,
                 meshcat=None, record: bool = False) -> dict:
     """Simulate ``scenario`` once (trial ``trial`` of its pose randomisation) and return the
@@ -96,6 +111,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     knots, ik_ok = [handles.initial_positions], handles.ik_converged
     ports = {p: station.diagram.GetOutputPort(p) for p in
              ("hand.tactile", "object.state", "object.penetration", "hand.state", "hand.position_commanded")}
+    if station.diagram.HasOutputPort("hand.unsensed_external_force"):
+        ports["hand.unsensed_external_force"] = station.diagram.GetOutputPort("hand.unsensed_external_force")
     ports.update(handles.status_ports())
     if handles.undisturbed is not None:
         ports["controller.undisturbed"] = handles.undisturbed
@@ -144,6 +161,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         "peak_total_normal_force": float(normal_total.max()),
         "peak_taxel_normal_force": float(tactile[:, 2, :].max()),
         "palm_share_at_peak": _palm_share_at_peak(tactile, station.layout.fingers, normal_total),
+        **_unsensed_summary(log("hand.unsensed_external_force") if "hand.unsensed_external_force" in logs else None,
+                            station.layout.body_names, normal_total),
         "final_total_normal_force": float(normal_total[-1]),
         "soft": spec.soft,
         "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,

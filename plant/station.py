@@ -11,6 +11,7 @@ hand.state                  32   q then v, joint order
 hand.position_commanded     16   the command actually applied (after clamping)
 hand.tactile                3N   taxel k at [3k:3k+3] = (shear t1, shear t2, normal), N
 hand.unsensed_force         3B   force on each skinned body away from its taxels, world
+hand.unsensed_external_force 3B  the part of it from the object or the desk (not the hand itself)
 object.state                13   [qw qx qy qz x y z, w_xyz, v_xyz] of the free object
 object.penetration           1   deepest penetration of the hand into the object (m)
 contact_results, query_object, body_poses: the plant's and scene graph's own outputs
@@ -221,6 +222,7 @@ def build_sim_station(config: StationConfig | None = None, meshcat=None,
     if station.skin is not None:
         builder.ExportOutput(station.skin.GetOutputPort("tactile"), "hand.tactile")
         builder.ExportOutput(station.skin.GetOutputPort("unsensed_force"), "hand.unsensed_force")
+        builder.ExportOutput(station.skin.GetOutputPort("unsensed_external_force"), "hand.unsensed_external_force")
     else:
         from pydrake.systems.primitives import ConstantVectorSource
 

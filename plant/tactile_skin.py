@@ -95,7 +95,9 @@ class TactileSkin(LeafSystem):
 
     Output ``tactile`` holds the last sample (discrete state updated at ``config.rate``);
     ``unsensed_force`` (3 per skinned body, world frame) holds force that reached a skinned
-    body away from its taxels at the last sample.
+    body away from its taxels at the last sample; ``unsensed_external_force`` the part of it
+    from contacts with anything but the hand itself (the object, the desk), without the hand's
+    self-contacts (measured: the thumb's middle link pressing the palm with 22 N).
     """
 
     def __init__(self, plant, layout, config: SkinConfig | None = None, hand_model=None):
@@ -119,6 +121,13 @@ class TactileSkin(LeafSystem):
         self._body_of_geometry = {
             geometry: index for index in self._body_order
             for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
+        # the hand's own bodies (all of hand_model's, else the skinned ones): a contact between
+        # two of them is the hand touching itself, not the object or the desk
+        hand_bodies = ([int(b) for b in plant.GetBodyIndices(hand_model)] if hand_model is not None
+                       else list(self._body_order))
+        self._hand_bodies = set(hand_bodies)
+        self._hand_geometries = {geometry for index in hand_bodies
+                                 for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
         n = layout.num_values
         self._rng = np.random.default_rng(self._config.seed)
         self._bias = self._rng.normal(0.0, self._config.bias_std, n) if self._config.bias_std > 0 else np.zeros(n)
@@ -127,11 +136,13 @@ class TactileSkin(LeafSystem):
             "body_poses", plant.get_body_poses_output_port().Allocate())
         self._tactile_state = self.DeclareDiscreteState(n)
         self._unsensed_state = self.DeclareDiscreteState(3 * len(self._body_order))
+        self._unsensed_external_state = self.DeclareDiscreteState(3 * len(self._body_order))
         period = 1.0 / self._config.rate
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         # state output ports: the sample is copied out in C++, no Python call per evaluation
         self.DeclareStateOutputPort("tactile", self._tactile_state)
         self.DeclareStateOutputPort("unsensed_force", self._unsensed_state)
+        self.DeclareStateOutputPort("unsensed_external_force", self._unsensed_external_state)
 
     @property
     def layout(self):
@@ -140,20 +151,24 @@ class TactileSkin(LeafSystem):
     # ------------------------------------------------------------------ contact gathering
     def _gather(self, results: ContactResults):
         """Contacts on skinned bodies as lists of chunks: world points (M,3), forces on the body
-        (M,3), spread widths (M,) and the body slot of each chunk."""
-        points, forces, widths, slots = [], [], [], []
+        (M,3), spread widths (M,), the body slot of each chunk and whether its partner is outside
+        the hand (the object, the desk)."""
+        points, forces, widths, slots, external = [], [], [], [], []
+        hand_bodies, hand_geometries = self._hand_bodies, self._hand_geometries
         slot_of = self._body_slot
         sigma, detail = self._config.sigma, self._config.face_detail_area
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
             f_B = np.asarray(info.contact_force())  # on body B
-            for body, f in ((int(info.bodyA_index()), -f_B), (int(info.bodyB_index()), f_B)):
+            body_a, body_b = int(info.bodyA_index()), int(info.bodyB_index())
+            for body, f, partner in ((body_a, -f_B, body_b), (body_b, f_B, body_a)):
                 slot = slot_of.get(body)
                 if slot is not None:
                     points.append(np.asarray(info.contact_point()).reshape(1, 3))
                     forces.append(f.reshape(1, 3))
                     widths.append(np.array([sigma]))
                     slots.append(slot)
+                    external.append(partner not in hand_bodies)
         body_of_geometry = self._body_of_geometry
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
@@ -175,25 +190,28 @@ class TactileSkin(LeafSystem):
                     continue
                 share = weights[:, None] * (f_A / total)
                 width = np.full(len(where), sigma)
-            for body, f in ((body_A, share), (body_B, -share)):
+            for body, f, partner in ((body_A, share, surface.id_N()), (body_B, -share, surface.id_M())):
                 if body is not None:
                     points.append(where)
                     forces.append(f)
                     widths.append(width)
                     slots.append(slot_of[body])
-        return points, forces, widths, slots
+                    external.append(partner not in hand_geometries)
+        return points, forces, widths, slots, external
 
     # ------------------------------------------------------------------ events
-    def compute(self, results: ContactResults, poses) -> Tuple[np.ndarray, np.ndarray]:
-        """(tactile readings (N,3), unsensed forces (bodies,3) in the world frame).
+    def compute(self, results: ContactResults, poses) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tactile readings (N,3), unsensed forces (bodies,3) in the world frame, the part of
+        them from contacts outside the hand (bodies,3)).
 
         Contacts go to their body's frame and are spread (:func:`spread_over_taxels`, one call)
         over the taxels of the touched bodies, each reaching only its own body's taxels."""
         readings = np.zeros((self._layout.num_taxels, 3))
         unsensed = np.zeros((len(self._body_order), 3))
-        points, forces, widths, slots = self._gather(results)
+        unsensed_external = np.zeros((len(self._body_order), 3))
+        points, forces, widths, slots, external = self._gather(results)
         if not points:
-            return readings, unsensed
+            return readings, unsensed, unsensed_external
         points_W, forces_W, width = np.concatenate(points), np.concatenate(forces), np.concatenate(widths)
         slot = np.repeat(slots, [len(p) for p in points])
         present = sorted(set(slots))
@@ -213,10 +231,12 @@ class TactileSkin(LeafSystem):
         readings[taxels] = to_taxel_frames(taxel_forces, self._frames[taxels])
         if lost.any():
             np.add.at(unsensed, slot[lost], forces_W[lost])
-        return readings, unsensed
+            outside = lost & np.repeat(np.asarray(external, dtype=bool), [len(p) for p in points])
+            np.add.at(unsensed_external, slot[outside], forces_W[outside])
+        return readings, unsensed, unsensed_external
 
     def _update(self, context, discrete_state):
-        readings, unsensed = self.compute(self._contacts.Eval(context), self._poses.Eval(context))
+        readings, unsensed, unsensed_external = self.compute(self._contacts.Eval(context), self._poses.Eval(context))
         values = readings.reshape(-1)
         c = self._config
         if c.noise_std > 0 or c.bias_std > 0 or c.saturation > 0:
@@ -227,6 +247,7 @@ class TactileSkin(LeafSystem):
                 values = np.clip(values, -c.saturation, c.saturation)
         discrete_state.set_value(self._tactile_state, values)
         discrete_state.set_value(self._unsensed_state, unsensed.reshape(-1))
+        discrete_state.set_value(self._unsensed_external_state, unsensed_external.reshape(-1))
 
 
 def _face_centroids_and_weights(surface) -> Tuple[np.ndarray, np.ndarray]:

@@ -20,3 +20,27 @@ def test_the_summary_reports_the_peak_taxel_and_the_palms_share_of_the_peak_tota
     palm = forces[k, FINGER_FORCE_ORDER.index("palm")]
     assert 0.0 <= summary["palm_share_at_peak"] <= 1.0
     np.testing.assert_allclose(summary["palm_share_at_peak"], palm / forces[k].sum(), rtol=1e-9)
+    # what the skin could not see: present, consistent, on a skinned body when nonzero
+    assert 0.0 <= summary["unsensed_force_at_peak"] <= summary["peak_unsensed_force"]
+    assert summary["unsensed_body_at_peak"] is None or summary["unsensed_body_at_peak"] in _skinned_bodies()
+
+
+def _skinned_bodies():
+    from plant.skin_layout import load_layout
+
+    return load_layout("paper-384").body_names
+
+
+def test_the_unsensed_summary_takes_magnitudes_per_body_at_the_peak_tick():
+    from hybrid_ctrl.episode import _unsensed_summary
+
+    bodies = ["link_3_tip", "link_15_tip"]
+    unsensed = np.zeros((6, 4))  # 2 bodies x 3 axes, 4 ticks
+    unsensed[0:3, 1] = (3.0, 4.0, 0.0)  # 5 N on the index tip at tick 1
+    unsensed[3:6, 2] = (0.0, 0.0, 2.0)  # 2 N on the thumb tip at tick 2
+    unsensed[0:3, 2] = (1.0, 0.0, 0.0)
+    out = _unsensed_summary(unsensed, bodies, normal_total=np.array([0.0, 1.0, 4.0, 2.0]))
+    assert out == {"peak_unsensed_force": 5.0, "unsensed_force_at_peak": 3.0, "unsensed_body_at_peak": "link_15_tip"}
+    assert _unsensed_summary(None, bodies, np.zeros(4))["peak_unsensed_force"] is None
+    quiet = _unsensed_summary(np.zeros((6, 4)), bodies, np.ones(4))
+    assert quiet["unsensed_body_at_peak"] is None and quiet["peak_unsensed_force"] == 0.0

@@ -93,3 +93,26 @@ def test_a_user_catalog_object_runs_in_the_station(tmp_path):
     simulator.AdvanceTo(0.2)
     z = st.diagram.GetOutputPort("object.state").Eval(simulator.get_context())[6]
     assert z == pytest.approx(0.033, abs=0.002)  # resting on the desk
+
+
+def test_the_hand_touching_itself_is_not_external_unsensed_force(station):
+    """The thumb swung into the palm (from a posture the demonstrator reached on the sponge, where
+    the thumb's middle link pressed the palm with 22 N): the skin reports the self-contact as
+    unsensed force, but not as external (object or desk) force."""
+    curled = np.array([-0.2471, 0.0712, 1.706, 1.6163, -0.2086, -0.1498, 1.6522, 1.6039,
+                       0.0016, 0.1169, 0.1071, 0.1018, 0.6745, 1.0776, 1.4973, 1.7009])
+    into_palm = curled.copy()
+    into_palm[12] = 1.3  # thumb rotation toward the palm
+    d = station.diagram
+    simulator = Simulator(d)
+    context = simulator.get_mutable_context()
+    station.set_object_pose(context, 0.3, 0.3, 0.0)  # the sponge far from the hand
+    station.set_hand_positions(context, curled)
+    d.GetInputPort("hand.position_command").FixValue(context, into_palm)
+    simulator.AdvanceTo(0.3)
+    names = station.layout.body_names
+    unsensed = np.linalg.norm(d.GetOutputPort("hand.unsensed_force").Eval(context).reshape(-1, 3), axis=1)
+    external = np.linalg.norm(d.GetOutputPort("hand.unsensed_external_force").Eval(context).reshape(-1, 3), axis=1)
+    assert d.GetOutputPort("hand.unsensed_external_force").size() == 3 * len(names)
+    assert unsensed[names.index("palm_link")] > 1.0  # the thumb presses the palm away from its taxels
+    assert external.max() == 0.0

@@ -110,8 +110,8 @@ def test_a_small_patch_as_one_widened_point_reads_like_the_patch_split_by_face()
                for i in range(results.num_hydroelastic_contacts())]
     assert 0 < area < SkinConfig().face_detail_area  # the default takes the one-point path here
     by_face = TactileSkin(plant, layout, BY_FACE, plant.GetModelInstanceByName(MODEL_NAME))
-    one_point, _ = skin.compute(results, poses)
-    faces, _ = by_face.compute(results, poses)
+    one_point, _, _ = skin.compute(results, poses)
+    faces, _, _ = by_face.compute(results, poses)
     np.testing.assert_allclose(one_point.sum(0), faces.sum(0), atol=1e-9)  # same force, same body
     assert np.linalg.norm(one_point - faces) < 0.25 * np.linalg.norm(faces)
     assert (one_point[:, 2] > 1e-3).sum() >= 4  # still spread over neighbouring taxels
