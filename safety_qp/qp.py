@@ -116,7 +116,9 @@ every result field are the same bit for bit (``tests/safety_qp/test_sqp_qp_fast_
 ``test_sqp_hot_path`` against the public-interface path): numpy only over the 16 joints, each
 ufunc into preallocated buffers or straight into the box rows of ``l``/``u``; ufunc operands
 that are arrays, not Python floats (a scalar operand costs ~0.25 us more per call);
-``np.dot`` / ``ndarray.dot`` for the small products (``@`` ~0.2 us more); the 4 fingers
+``np.dot`` / ``ndarray.dot`` for the small products (``@`` ~0.2 us more), and the per-finger
+sums of a 16-vector as Python additions over its list (``_finger_sums``; a ``(16,) @ (16, 4)``
+product cost 3.5-4 us a call on a slow day: H = 1 replayed p50 -5 %, same results bit for bit); the 4 fingers
 unrolled in scalar Python (no per-finger list building); the force rows of ``l``/``u`` written
 as one 5-slice each; the 32 gain entries of ``A`` as two strided slices (not fancy indexing);
 the first stage's acceptance of ``_run`` inline; the result's ``finger_force``,
@@ -164,6 +166,14 @@ _ACCEPTED = (STATUS_SOLVED, STATUS_SOLVED_INACCURATE)
 _BIG = 1e6  # N; limits above this count as none
 _new_result1 = object.__new__
 _INF = 1e30  # OSQP_INFTY: "no bound" in l and u (what osqp.OSQP.update clips +-inf to)
+
+
+def _finger_sums(v: np.ndarray) -> list:
+    """The 4 per-finger sums of a 16-vector over joints 4i..4i+3, in joint order, as floats
+    (Python additions: a ``(16,) @ (16, 4)`` product cost 3.5-4 us a call)."""
+    a = v.tolist()
+    return [a[0] + a[1] + a[2] + a[3], a[4] + a[5] + a[6] + a[7], a[8] + a[9] + a[10] + a[11],
+            a[12] + a[13] + a[14] + a[15]]
 
 
 @dataclass
@@ -478,7 +488,7 @@ class SafetyQp:
         alpha, delta = s.relax_rate, s.relax_margin
         a = gj * down
         b = gj * up
-        low = (np.minimum(a, b) @ self._sum4).tolist()
+        low = _finger_sums(np.minimum(a, b))
         target = [ci - alpha * (ci - (ci + li if ci + li > 0.0 else 0.0)) for ci, li in zip(c, low)]
         U = [t + delta if t + delta > f else f for t, f in zip(target, finger_max)]
         T = target[0] + target[1] + target[2] + target[3] + (palm + delta)
@@ -488,7 +498,7 @@ class SafetyQp:
         if s.min_grip_soft:
             margin = s.force_margin
             most = palm
-            for Ui, ci, hi in zip(U, c, (np.maximum(a, b) @ self._sum4).tolist()):
+            for Ui, ci, hi in zip(U, c, _finger_sums(np.maximum(a, b))):
                 most += min(Ui - margin, ci + hi)
             grip = min(min(most, T - margin) - s.grip_margin, min_grip)
         else:
@@ -593,7 +603,7 @@ class SafetyQp:
         hold = np.asarray(force.hold, dtype=float).tolist()
         finger_max = np.asarray(force.finger_max, dtype=float).tolist()
         palm, min_grip, total_max = float(force.palm), float(force.min_grip), float(force.total_max)
-        gain_abs = np.abs(gain).dot(self._ones4).tolist()  # per finger
+        gain_abs = [r[0] + r[1] + r[2] + r[3] for r in np.abs(gain).tolist()]  # per finger
         check = float(proposal.dot(q_prev)) + sum(hold) + sum(gain_abs) + palm + min_grip
         limit = sum(finger_max) + total_max
         if (not math.isfinite(check) or limit != limit) and not self._finite(proposal, q_prev, gain, force):
@@ -638,7 +648,9 @@ class SafetyQp:
         ab0, ab1 = self._ab0, self._ab1
         np.multiply(gj, down, out=ab0)
         np.multiply(gj, up, out=ab1)
-        m0, m1, m2, m3 = np.dot(np.minimum(ab0, ab1, out=self._mm0), self._sum4).tolist()
+        v = np.minimum(ab0, ab1, out=self._mm0).tolist()  # per finger sums (_finger_sums, inline)
+        m0, m1, m2, m3 = (v[0] + v[1] + v[2] + v[3], v[4] + v[5] + v[6] + v[7], v[8] + v[9] + v[10] + v[11],
+                          v[12] + v[13] + v[14] + v[15])
         alpha, delta, margin = s.relax_rate, s.relax_margin, s.force_margin
         t0 = c0 - alpha * (c0 - (c0 + m0 if c0 + m0 > 0.0 else 0.0))
         t1 = c1 - alpha * (c1 - (c1 + m1 if c1 + m1 > 0.0 else 0.0))
@@ -654,7 +666,9 @@ class SafetyQp:
         need = None
         if min_grip > 0:
             if s.min_grip_soft:
-                x0, x1, x2, x3 = np.dot(np.maximum(ab0, ab1, out=self._mm1), self._sum4).tolist()
+                v = np.maximum(ab0, ab1, out=self._mm1).tolist()
+                x0, x1, x2, x3 = (v[0] + v[1] + v[2] + v[3], v[4] + v[5] + v[6] + v[7],
+                                  v[8] + v[9] + v[10] + v[11], v[12] + v[13] + v[14] + v[15])
                 most = palm_c + min(U0 - margin, c0 + x0) + min(U1 - margin, c1 + x1) \
                     + min(U2 - margin, c2 + x2) + min(U3 - margin, c3 + x3)
                 grip = min(min(most, T - margin) - s.grip_margin, min_grip)
@@ -730,7 +744,9 @@ class SafetyQp:
         np.maximum(cmd, lower, out=cmd)
         np.minimum(cmd, upper, out=cmd)
         np.subtract(cmd, qc, out=dx)
-        d0, d1, d2, d3 = np.dot(np.multiply(gj, dx, out=dx), self._sum4).tolist()
+        v = np.multiply(gj, dx, out=dx).tolist()
+        d0, d1, d2, d3 = (v[0] + v[1] + v[2] + v[3], v[4] + v[5] + v[6] + v[7], v[8] + v[9] + v[10] + v[11],
+                          v[12] + v[13] + v[14] + v[15])
         l0, l1, l2, l3 = c0 + d0, c1 + d1, c2 + d2, c3 + d3
         if l0 > U0 or l1 > U1 or l2 > U2 or l3 > U3 or l0 + l1 + l2 + l3 + palm_c > T:
             self._restart()
@@ -923,7 +939,7 @@ class SafetyQp:
             self._restart()
             return self.hold(q_prev, status if status not in _ACCEPTED else STATUS_REJECTED, force)
         cmd = np.minimum(np.maximum(q_prev + np.minimum(np.maximum(x[:NJ], box_l[0]), box_u[0]), lower), upper)
-        change = ((gj * (cmd - q_prev)) @ self._sum4).tolist()
+        change = _finger_sums(gj * (cmd - q_prev))
         lin = [ci + dc for ci, dc in zip(c, change)]
         if any(v > Ui for v, Ui in zip(lin, U0)) or lin[0] + lin[1] + lin[2] + lin[3] + palm_c > T0:
             self._restart()
