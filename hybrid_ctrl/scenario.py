@@ -57,7 +57,7 @@ class SafetyConfig:
     ``free_finger_engage`` of the total limit (step 5b); off at or above ``max_joint_speed``;
     ``free_finger_ramp`` (at most ``free_finger_engage``): the rate falls linearly from
     ``max_joint_speed`` at this fraction of the total limit to ``free_finger_speed`` at the
-    engage fraction (equal: a step). A limits row's own ``free_finger_speed``,
+    engage fraction (equal, or unset: a step). A limits row's own ``free_finger_speed``,
     ``free_finger_ramp`` and ``contact_memory`` replace these for its class (the shipped soft rows).
     ``max_joint_speed``: rad/s, the filter's joint rate limit (times the control period per
     tick; the Allegro's own velocity limit is 7 rad/s)."""
@@ -70,7 +70,7 @@ class SafetyConfig:
     force_rise_time: float = 0.2
     free_finger_speed: float = 1.0
     free_finger_engage: float = 0.5
-    free_finger_ramp: float = 0.5
+    free_finger_ramp: Optional[float] = None  # None: free_finger_engage (a step)
     max_joint_speed: float = 7.0
     contact_finger_speed: float = 2.0
 
@@ -199,7 +199,7 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
     if not 0.0 <= safety.free_finger_engage:
         raise ConfigError(source, "safety.free_finger_engage",
                           f"expected a fraction >= 0 of the total limit, got {safety.free_finger_engage!r}")
-    if not 0.0 <= safety.free_finger_ramp <= safety.free_finger_engage:
+    if safety.free_finger_ramp is not None and not 0.0 <= safety.free_finger_ramp <= safety.free_finger_engage:
         raise ConfigError(source, "safety.free_finger_ramp",
                           f"expected a fraction in [0, free_finger_engage = {safety.free_finger_engage!r}] "
                           f"of the total limit, got {safety.free_finger_ramp!r}")

@@ -648,9 +648,7 @@ class SafetyQp:
         ab0, ab1 = self._ab0, self._ab1
         np.multiply(gj, down, out=ab0)
         np.multiply(gj, up, out=ab1)
-        v = np.minimum(ab0, ab1, out=self._mm0).tolist()  # per finger sums (_finger_sums, inline)
-        m0, m1, m2, m3 = (v[0] + v[1] + v[2] + v[3], v[4] + v[5] + v[6] + v[7], v[8] + v[9] + v[10] + v[11],
-                          v[12] + v[13] + v[14] + v[15])
+        m0, m1, m2, m3 = _finger_sums(np.minimum(ab0, ab1, out=self._mm0))
         alpha, delta, margin = s.relax_rate, s.relax_margin, s.force_margin
         t0 = c0 - alpha * (c0 - (c0 + m0 if c0 + m0 > 0.0 else 0.0))
         t1 = c1 - alpha * (c1 - (c1 + m1 if c1 + m1 > 0.0 else 0.0))
@@ -666,9 +664,7 @@ class SafetyQp:
         need = None
         if min_grip > 0:
             if s.min_grip_soft:
-                v = np.maximum(ab0, ab1, out=self._mm1).tolist()
-                x0, x1, x2, x3 = (v[0] + v[1] + v[2] + v[3], v[4] + v[5] + v[6] + v[7],
-                                  v[8] + v[9] + v[10] + v[11], v[12] + v[13] + v[14] + v[15])
+                x0, x1, x2, x3 = _finger_sums(np.maximum(ab0, ab1, out=self._mm1))
                 most = palm_c + min(U0 - margin, c0 + x0) + min(U1 - margin, c1 + x1) \
                     + min(U2 - margin, c2 + x2) + min(U3 - margin, c3 + x3)
                 grip = min(min(most, T - margin) - s.grip_margin, min_grip)
@@ -744,9 +740,7 @@ class SafetyQp:
         np.maximum(cmd, lower, out=cmd)
         np.minimum(cmd, upper, out=cmd)
         np.subtract(cmd, qc, out=dx)
-        v = np.multiply(gj, dx, out=dx).tolist()
-        d0, d1, d2, d3 = (v[0] + v[1] + v[2] + v[3], v[4] + v[5] + v[6] + v[7], v[8] + v[9] + v[10] + v[11],
-                          v[12] + v[13] + v[14] + v[15])
+        d0, d1, d2, d3 = _finger_sums(np.multiply(gj, dx, out=dx))
         l0, l1, l2, l3 = c0 + d0, c1 + d1, c2 + d2, c3 + d3
         if l0 > U0 or l1 > U1 or l2 > U2 or l3 > U3 or l0 + l1 + l2 + l3 + palm_c > T:
             self._restart()

@@ -36,6 +36,12 @@ emulator:
     assert s.emulator.faults[0].kind == "drop_status" and s.emulator.faults[0].stop == 1.5
 
 
+def test_an_unset_free_finger_ramp_follows_the_engage_fraction(tmp_path):
+    s = load_scenario(_write(tmp_path, "safety: {free_finger_engage: 0.3}\n"))  # below the old 0.5 default
+    assert s.safety.free_finger_engage == 0.3 and s.safety.free_finger_ramp is None  # a step at 0.3
+    assert load_scenario(_write(tmp_path, "safety: {free_finger_ramp: 0.2}\n")).safety.free_finger_ramp == 0.2
+
+
 def test_shipped_hardware_scenario():
     s = load_scenario(scenario_path("hardware"))
     assert s.station_type == "hardware" and s.safety.enabled
