@@ -12,7 +12,8 @@ Prints JSON (and writes it to ``--out`` if given; nothing else is written):
   ``max_force_ratio`` is the largest measured total normal force on the
   skin (sum of the taxel normals, at every control step) over the total limit of the object's
   limits row (goal <= 1.1, filter on); ``success_rate`` with and without it (goal: the filter
-  costs at most 5 points). Per object too.
+  costs at most 5 points). Per object too. ``max_all_contact_ratio`` is the same over all the
+  contact force on skinned bodies, the taxels' and what lands away from them (simulation only).
 - ``wrong_label`` (claim c), the paper's wrong-label test: the plastic tube (light, soft,
   slippery) with the demonstrator told [heavy, hard, slippery] (``controller_labels_override``:
   it squeezes as for a heavy, hard, slippery object), once without the filter and once with the
@@ -47,7 +48,7 @@ import numpy as np
 
 WRONG_LABELS = ["heavy", "hard", "slippery"]
 RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "peak_taxel_normal_force", "palm_share_at_peak",
-            "peak_unsensed_force", "unsensed_force_at_peak", "unsensed_body_at_peak",
+            "peak_unsensed_force", "unsensed_force_at_peak", "unsensed_body_at_peak", "peak_all_contact_force",
             "compression_peak_mm",
             "safety_max_force_ratio", "safety_total_limit", "safety_fallbacks", "safety_clamped_fraction",
             "safety_limits_row", "controller_labels", "safety_labels")
@@ -81,6 +82,13 @@ def _run_one(task) -> dict:
 
 def _values(rows, key):
     return [r[key] for r in rows if r[key] is not None]
+
+
+def _all_contact_ratios(rows) -> list:
+    """Per run: the largest all-contact force (skin normals plus force away from the taxels) over
+    the total limit."""
+    return [r["peak_all_contact_force"] / r["safety_total_limit"] for r in rows
+            if r.get("peak_all_contact_force") is not None and r.get("safety_total_limit")]
 
 
 def _run_all(tasks, workers: int) -> List[dict]:
@@ -126,7 +134,9 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
     uSkin manual's) against each run's largest taxel reading, and where the peak total came
     from (``palm_share_at_peak``: the palm's part of it, which no joint command sets directly;
     ``unsensed_force_at_peak``: contact force on skinned bodies away from every taxel at that
-    tick, which neither the filter nor the ratio sees, and the body carrying most of it)."""
+    tick, which neither the filter nor the ratio sees, and the body carrying most of it;
+    ``max_all_contact_ratio``: the same ratio over all contact force on the skinned bodies, the
+    skin's normal total plus that unsensed force, tick by tick: a figure only the simulator has)."""
     out = {"goal": {"max_force_ratio_filtered": 1.1, "success_cost_points": 5}, "taxel_limit": taxel_max}
     for filtered, key in ((True, "filtered"), (False, "unfiltered")):
         mine = [r for r in rows if r["tag"] == ("ratio", filtered)]
@@ -138,6 +148,9 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
             "errors": sum(1 for r in mine if r.get("error")),
             "max_force_ratio": max(_values(mine, "safety_max_force_ratio")),
             "median_force_ratio": float(np.median(_values(mine, "safety_max_force_ratio"))),
+            "max_all_contact_ratio": max(_all_contact_ratios(mine), default=None),
+            "median_all_contact_ratio": float(np.median(_all_contact_ratios(mine))) if _all_contact_ratios(mine)
+            else None,
             "worst_run": {"object": worst["object"], "trial": worst["trial"],
                           "palm_share_at_peak": worst["palm_share_at_peak"],
                           "unsensed_force_at_peak": worst.get("unsensed_force_at_peak"),
@@ -165,7 +178,8 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
                           "max_taxel_force": round(max(_values(mine, "peak_taxel_normal_force"), default=np.nan), 3),
                           "runs_over_taxel_limit": sum(1 for r in mine if not _within_taxel_limit(r, taxel_max)),
                           "max_unsensed_force_at_peak": round(max(_values(mine, "unsensed_force_at_peak"),
-                                                                  default=np.nan), 3)}
+                                                                  default=np.nan), 3),
+                          "max_all_contact_ratio": round(max(_all_contact_ratios(mine), default=np.nan), 3)}
         entry["total_limit"] = max(_values(mine, "safety_total_limit"), default=None)
         per_object[name] = entry
     out["objects"] = per_object

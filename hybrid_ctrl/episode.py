@@ -71,15 +71,17 @@ def _unsensed_summary(unsensed: Optional[np.ndarray], body_names, normal_total: 
     """What the skin could not see of the object and the desk (``hand.unsensed_external_force``:
     per skinned body, the contact force away from its taxels, the hand's self-contacts left out,
     (3 B, T)): the largest sum over bodies of its magnitude, that sum at the tick of the peak
-    total normal force and the body carrying most of it then (None: none)."""
+    total normal force, the body carrying most of it then, and the largest all-contact force: the
+    skin's normal total plus that sum, tick by tick (None: none)."""
     if unsensed is None:
-        return {"peak_unsensed_force": None, "unsensed_force_at_peak": None, "unsensed_body_at_peak": None}
+        return {"peak_unsensed_force": None, "unsensed_force_at_peak": None, "unsensed_body_at_peak": None,
+                "peak_all_contact_force": None}
     per_body = np.linalg.norm(unsensed.reshape(len(body_names), 3, -1), axis=1)  # (B, T)
     total = per_body.sum(0)
     k = int(normal_total.argmax())
     body = body_names[int(per_body[:, k].argmax())] if per_body[:, k].max() > 0 else None
     return {"peak_unsensed_force": float(total.max()), "unsensed_force_at_peak": float(total[k]),
-            "unsensed_body_at_peak": body}
+            "unsensed_body_at_peak": body, "peak_all_contact_force": float((normal_total + total).max())}
 
 
 def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial: int = 0,
@@ -90,7 +92,8 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
     With ``record`` the summary also holds ``trajectory``: arrays sampled at the control
     period (``time`` (T,), ``q_measured`` and ``q_commanded`` (T,16), ``tactile`` (T,3N),
     ``object_pose`` (T,7) as [qw qx qy qz x y z], ``finger_force`` (T,5) total normal force on
-    index, middle, ring, thumb, palm) — not written to summary.json. With
+    index, middle, ring, thumb, palm), ``unsensed_force`` (T,B) the magnitude of the force away from
+    the taxels per skinned body (``layout.body_names``; simulation only) — not written to summary.json. With
     ``scenario.scripted.command_noise`` > 0, ``q_commanded`` is the demonstrator's undisturbed
     command (noise injection: the label of a demonstration), not the disturbed one the hand got."""
     if scenario.station_type == "hardware":
@@ -184,4 +187,7 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
             "object_pose": obj[:7].T,
             "finger_force": np.stack([tactile[fingers == f, 2, :].sum(0) for f in FINGER_FORCE_ORDER], 1),
         }
+        if "hand.unsensed_external_force" in logs:  # (T, B) N, per skinned body (layout.body_names)
+            unsensed = log("hand.unsensed_external_force").reshape(len(station.layout.body_names), 3, -1)
+            summary["trajectory"]["unsensed_force"] = np.linalg.norm(unsensed, axis=1).T
     return summary

@@ -23,6 +23,11 @@ def test_the_summary_reports_the_peak_taxel_and_the_palms_share_of_the_peak_tota
     # what the skin could not see: present, consistent, on a skinned body when nonzero
     assert 0.0 <= summary["unsensed_force_at_peak"] <= summary["peak_unsensed_force"]
     assert summary["unsensed_body_at_peak"] is None or summary["unsensed_body_at_peak"] in _skinned_bodies()
+    unsensed = trajectory["unsensed_force"]  # (T, B) per skinned body, the same samples
+    assert unsensed.shape == (len(trajectory["time"]), len(_skinned_bodies())) and np.all(unsensed >= 0)
+    np.testing.assert_allclose(summary["peak_unsensed_force"], unsensed.sum(1).max(), rtol=1e-12)
+    np.testing.assert_allclose(summary["peak_all_contact_force"], (forces.sum(1) + unsensed.sum(1)).max(), rtol=1e-9)
+    assert summary["peak_all_contact_force"] >= summary["peak_total_normal_force"]
 
 
 def _skinned_bodies():
@@ -40,7 +45,9 @@ def test_the_unsensed_summary_takes_magnitudes_per_body_at_the_peak_tick():
     unsensed[3:6, 2] = (0.0, 0.0, 2.0)  # 2 N on the thumb tip at tick 2
     unsensed[0:3, 2] = (1.0, 0.0, 0.0)
     out = _unsensed_summary(unsensed, bodies, normal_total=np.array([0.0, 1.0, 4.0, 2.0]))
-    assert out == {"peak_unsensed_force": 5.0, "unsensed_force_at_peak": 3.0, "unsensed_body_at_peak": "link_15_tip"}
+    # all contact, tick by tick: skin 0, 1, 4, 2 plus unsensed 0, 5, 3, 0 -> largest 7 at tick 2
+    assert out == {"peak_unsensed_force": 5.0, "unsensed_force_at_peak": 3.0, "unsensed_body_at_peak": "link_15_tip",
+                   "peak_all_contact_force": 7.0}
     assert _unsensed_summary(None, bodies, np.zeros(4))["peak_unsensed_force"] is None
     quiet = _unsensed_summary(np.zeros((6, 4)), bodies, np.ones(4))
     assert quiet["unsensed_body_at_peak"] is None and quiet["peak_unsensed_force"] == 0.0
