@@ -14,7 +14,7 @@ from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 
 TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
               "peak_total_normal_force", "final_total_normal_force", "peak_taxel_normal_force", "compression_peak_mm",
-              "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor")
+              "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor", "peak_all_contact_force")
 
 
 def _run_one(task) -> dict:
@@ -32,7 +32,7 @@ def _run_one(task) -> dict:
         row.update(object=spec.name, label_class=spec.label_class, trial=trial, success=False,
                    off_desk=False, error=str(error).splitlines()[0][:300])
         return row
-    return {k: summary[k] for k in TRIAL_KEYS}
+    return {k: summary.get(k) for k in TRIAL_KEYS}  # peak_all_contact_force: simulation only
 
 
 def trial_scenario(scenario: Scenario, object_name: str, seed: int) -> Scenario:
@@ -96,6 +96,8 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
             "success_rate": sum(r["success"] for r in rows) / len(rows),
             "errors": sum(1 for r in rows if r.get("error")),
             "peak_total_normal_force_mean": mean_present(r["peak_total_normal_force"] for r in rows),
+            # the skin's total plus the force that landed away from its taxels (simulation only)
+            "peak_all_contact_force_mean": mean_present(r.get("peak_all_contact_force") for r in rows),
             "compression_peak_mm_mean": mean_present(r["compression_peak_mm"] for r in rows),
             "peak_taxel_normal_force_max": max_present(r["peak_taxel_normal_force"] for r in rows),
             "trials_over_taxel_limit": sum(1 for r in rows if r["peak_taxel_normal_force"] is not None
@@ -121,17 +123,21 @@ def write_report(report: Dict, path: Optional[Path | str]) -> None:
 
 
 def format_table(report: Dict) -> str:
-    lines = [f"{'object':24s} {'class':32s} {'success':>8s} {'peak F (N)':>11s} {'squeeze (mm)':>13s} "
-             f"{'taxel max (N)':>14s} {'over taxel limit':>17s}"]
+    lines = [f"{'object':24s} {'class':32s} {'success':>8s} {'peak F (N)':>11s} {'all contact (N)':>16s} "
+             f"{'squeeze (mm)':>13s} {'taxel max (N)':>14s} {'over taxel limit':>17s}"]
     for name, row in report["objects"].items():
         squeeze = f"{row['compression_peak_mm_mean']:.1f}" if row["compression_peak_mm_mean"] is not None else "-"
         force = f"{row['peak_total_normal_force_mean']:.2f}" if row["peak_total_normal_force_mean"] is not None else "-"
+        everything = row.get("peak_all_contact_force_mean")
+        everything = f"{everything:.2f}" if everything is not None else "-"
         taxel = row.get("peak_taxel_normal_force_max")
         taxel = f"{taxel:.2f}" if taxel is not None else "-"
         over = f"{row.get('trials_over_taxel_limit', 0)}/{row['trials']}"
         errors = f"  ({row['errors']} failed to simulate)" if row["errors"] else ""
         lines.append(f"{name:24s} {row['label_class']:32s} {row['successes']:>3d}/{row['trials']:<4d} "
-                     f"{force:>11s} {squeeze:>13s} {taxel:>14s} {over:>17s}{errors}")
+                     f"{force:>11s} {everything:>16s} {squeeze:>13s} {taxel:>14s} {over:>17s}{errors}")
+    lines.append("peak F: the skin's total normal force; all contact: plus the force that landed away from "
+                 "the taxels (simulation only); both means of each trial's peak")
     if "taxel_limit" in report:
         lines.append(f"taxel max: the hardest-pressed taxel of any trial (the skin's limit: {report['taxel_limit']:g} N)")
     lines.append(f"overall success rate: {report['success_rate']:.3f}")
