@@ -8,7 +8,9 @@ one warm-started OSQP solve on a persistent problem); the numbers are
 
 - ``qp_us``: wall time of ``SafetyQp.solve`` (bounds, update, solve, checks: what the goal is
   about), ``qp_cpu_us`` the same as thread CPU time (free of preemption on a busy machine);
-- ``osqp_solve_us``: OSQP's own solve time; ``tick_us``: the whole tick (force model included);
+- ``osqp_solve_us``: OSQP's own solve time (ADMM); ``osqp_run_us`` its whole compiled time of
+  the tick's last call (update, ADMM, polish) and ``python_us`` the rest of ``qp_us``;
+  ``tick_us``: the whole tick (force model included);
 - ``fallback_fraction``: ticks that held the last command.
 
 ``qp_settings`` records the QP's settings (``safety_qp.qp.QpSettings``, the horizon aside) and
@@ -50,16 +52,20 @@ def percentiles(values) -> dict:
 
 
 class Timed:
-    """Wraps ``SafetyQp.solve`` to record its wall time."""
+    """Wraps ``SafetyQp.solve`` to record its wall time and, where the compiled solver is
+    reachable, OSQP's whole time of the tick's last call (``info.run_time``: update, ADMM,
+    polish; read after the timed region)."""
 
     def __init__(self, qp):
-        self.qp, self.solve_inner, self.times, self.cpu = qp, qp.solve, [], []
+        self.qp, self.solve_inner, self.times, self.cpu, self.run = qp, qp.solve, [], [], []
 
     def __call__(self, *args):
         c0, t0 = time.thread_time(), time.perf_counter()
         result = self.solve_inner(*args)
         self.times.append(time.perf_counter() - t0)
         self.cpu.append(time.thread_time() - c0)
+        ext = self.qp._ext
+        self.run.append(ext.info.run_time if ext is not None and result.ok else np.nan)
         return result
 
 
@@ -120,11 +126,22 @@ def realistic(core: SafetyCore, layout, ticks: int, seed: int) -> dict:
         "qp_us": percentiles(np.array(timed.times) * us),
         "qp_cpu_us": percentiles(np.array(timed.cpu) * us),
         "osqp_solve_us": percentiles(np.array(osqp_times) * us),
+        **_split(np.array(timed.times), np.array(timed.run)),
         "tick_us": percentiles(np.array(tick_times) * us),
         "iterations": percentiles(iters),
         "fallback_fraction": fallbacks / ticks,
         "clamped_fraction": clamped / ticks,
     }
+
+
+def _split(times: np.ndarray, run: np.ndarray) -> dict:
+    """``osqp_run_us``: OSQP's compiled time of the tick's last call; ``python_us``: the rest of
+    ``qp_us`` on those ticks (an upper bound on the Python: earlier calls of a multi-stage tick
+    count here too)."""
+    kept = np.isfinite(run)
+    if not kept.any():
+        return {}
+    return {"osqp_run_us": percentiles(run[kept] * 1e6), "python_us": percentiles((times - run)[kept] * 1e6)}
 
 
 def stress(core: SafetyCore, ticks: int, seed: int) -> dict:
