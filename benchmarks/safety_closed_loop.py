@@ -14,6 +14,8 @@ Prints JSON (and writes it to ``--out`` if given; nothing else is written):
   limits row (goal <= 1.1, filter on); ``success_rate`` with and without it (goal: the filter
   costs at most 5 points). Per object too. ``max_all_contact_ratio`` is the same over all the
   contact force on skinned bodies, the taxels' and what lands away from them (simulation only).
+  ``excursions_over_1_1``: the runs' excursions over 1.1x the limit, how fast they peak and
+  what rose at their onset (``hybrid_ctrl/excursions.py``).
 - ``wrong_label`` (claim c), the paper's wrong-label test: the plastic tube (light, soft,
   slippery) with the demonstrator told [heavy, hard, slippery] (``controller_labels_override``:
   it squeezes as for a heavy, hard, slippery object), once without the filter and once with the
@@ -51,7 +53,7 @@ RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "peak_taxel
             "peak_unsensed_force", "unsensed_force_at_peak", "unsensed_body_at_peak", "peak_all_contact_force",
             "compression_peak_mm",
             "safety_max_force_ratio", "safety_total_limit", "safety_fallbacks", "safety_clamped_fraction",
-            "safety_limits_row", "controller_labels", "safety_labels")
+            "safety_limits_row", "controller_labels", "safety_labels", "safety_excursions")
 
 
 def _base_scenario(limits: Optional[str], path: Optional[str] = None):
@@ -160,6 +162,7 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
             "success_within_taxel_limit_rate": sum(bool(r["success"]) and _within_taxel_limit(r, taxel_max)
                                                    for r in mine) / len(mine),
         }
+        out[key]["excursions_over_1_1"] = summarise_excursions(mine)
         if filtered:
             out[key]["fallbacks"] = sum(r["safety_fallbacks"] or 0 for r in mine)
             out[key]["clamped_fraction_mean"] = float(np.mean([r["safety_clamped_fraction"] for r in mine]))
@@ -185,6 +188,31 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
     out["objects"] = per_object
     out["meets_goals"] = bool(out["filtered"]["max_force_ratio"] <= 1.1 and out["success_cost_points"] <= 5.0)
     return out
+
+
+def summarise_excursions(rows: List[dict]) -> dict:
+    """The runs' excursions over 1.1x the total limit (``hybrid_ctrl.excursions``): how many,
+    how fast they peak, how much the onset step adds, which part rose most and which contacts
+    appeared at onset, and each run's worst one."""
+    from collections import Counter
+
+    runs = [r for r in rows if r.get("safety_excursions")]
+    every = [e for r in runs for e in r["safety_excursions"]]
+    jumps = [e["onset"] - e["before"] for e in every if e["before"] is not None]
+    worst = []
+    for r in runs:
+        w = max(r["safety_excursions"], key=lambda e: e["peak"])
+        worst.append({"object": r["object"], "trial": r["trial"], **{k: w[k] for k in (
+            "before", "onset", "peak", "steps_to_peak", "steps_over", "largest_riser", "new_contact")}})
+    return {"runs_with_excursions": len(runs), "excursions": len(every),
+            "peak_at_onset": sum(e["steps_to_peak"] == 0 for e in every),
+            "peak_within_2_steps": sum(e["steps_to_peak"] <= 2 for e in every),
+            "onset_jump_median": float(np.median(jumps)) if jumps else None,
+            "steps_over_median": float(np.median([e["steps_over"] for e in every])) if every else None,
+            "steps_over_max": max((e["steps_over"] for e in every), default=None),
+            "largest_riser": dict(Counter(e["largest_riser"] for e in every if e["largest_riser"])),
+            "new_contact": dict(Counter(p for e in every for p in e["new_contact"])),
+            "worst_per_run": worst}
 
 
 def summarise_wrong_label(rows: List[dict]) -> dict:

@@ -19,6 +19,7 @@ from pydrake.systems.framework import DiagramBuilder
 from hybrid_ctrl import __version__
 from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.diagram import add_controller, add_logs, safety_summary
+from hybrid_ctrl.excursions import force_excursions
 from hybrid_ctrl.success import evaluate_grasp
 from plant.station import build_sim_station
 
@@ -175,17 +176,21 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
         **policy_summary(scenario, log("policy.status") if scenario.controller == "policy" else None),
         "scenario": asdict(scenario),
     }
+    fingers = station.layout.fingers
+    part_forces = np.stack([tactile[fingers == f, 2, :].sum(0) for f in FINGER_FORCE_ORDER], 1)  # (T, 5)
+    times = logs["hand.state"].FindLog(context).sample_times()
+    summary["safety_excursions"] = force_excursions(part_forces, summary["safety_total_limit"], FINGER_FORCE_ORDER,
+                                                    times)
     write_outputs(summary, out_dir, meshcat if scenario.recording else None)
     if record:
-        fingers = station.layout.fingers
         summary["trajectory"] = {
-            "time": logs["hand.state"].FindLog(context).sample_times(),
+            "time": times,
             "q_measured": log("hand.state")[:16].T,
             "q_commanded": log("controller.undisturbed" if handles.undisturbed is not None
                                else "hand.position_commanded").T,
             "tactile": log("hand.tactile").T,
             "object_pose": obj[:7].T,
-            "finger_force": np.stack([tactile[fingers == f, 2, :].sum(0) for f in FINGER_FORCE_ORDER], 1),
+            "finger_force": part_forces,
         }
         if "hand.unsensed_external_force" in logs:  # (T, B) N, per skinned body (layout.body_names)
             unsensed = log("hand.unsensed_external_force").reshape(len(station.layout.body_names), 3, -1)

@@ -28,6 +28,9 @@ def test_the_summary_reports_the_peak_taxel_and_the_palms_share_of_the_peak_tota
     np.testing.assert_allclose(summary["peak_unsensed_force"], unsensed.sum(1).max(), rtol=1e-12)
     np.testing.assert_allclose(summary["peak_all_contact_force"], (forces.sum(1) + unsensed.sum(1)).max(), rtol=1e-9)
     assert summary["peak_all_contact_force"] >= summary["peak_total_normal_force"]
+    from hybrid_ctrl.excursions import force_excursions  # the summary's excursions are the trajectory's
+    assert summary["safety_excursions"] == force_excursions(forces, summary["safety_total_limit"], FINGER_FORCE_ORDER,
+                                                            trajectory["time"])
 
 
 def _skinned_bodies():
