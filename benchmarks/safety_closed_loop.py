@@ -142,6 +142,7 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
     out = {"goal": {"max_force_ratio_filtered": 1.1, "success_cost_points": 5}, "taxel_limit": taxel_max}
     for filtered, key in ((True, "filtered"), (False, "unfiltered")):
         mine = [r for r in rows if r["tag"] == ("ratio", filtered)]
+        all_contact = _all_contact_ratios(mine)
         worst = max((r for r in mine if r["safety_max_force_ratio"] is not None),
                     key=lambda r: r["safety_max_force_ratio"])
         out[key] = {
@@ -150,9 +151,8 @@ def summarise_ratio(rows: List[dict], objects: Sequence[str], taxel_max: float =
             "errors": sum(1 for r in mine if r.get("error")),
             "max_force_ratio": max(_values(mine, "safety_max_force_ratio")),
             "median_force_ratio": float(np.median(_values(mine, "safety_max_force_ratio"))),
-            "max_all_contact_ratio": max(_all_contact_ratios(mine), default=None),
-            "median_all_contact_ratio": float(np.median(_all_contact_ratios(mine))) if _all_contact_ratios(mine)
-            else None,
+            "max_all_contact_ratio": max(all_contact, default=None),
+            "median_all_contact_ratio": float(np.median(all_contact)) if all_contact else None,
             "worst_run": {"object": worst["object"], "trial": worst["trial"],
                           "palm_share_at_peak": worst["palm_share_at_peak"],
                           "unsensed_force_at_peak": worst.get("unsensed_force_at_peak"),

@@ -68,6 +68,11 @@ def _palm_share_at_peak(tactile: np.ndarray, fingers: np.ndarray, normal_total: 
     return float(tactile[fingers == "palm", 2, k].sum() / total) if total > 0 else 0.0
 
 
+def _unsensed_magnitudes(unsensed: np.ndarray, num_bodies: int) -> np.ndarray:
+    """(B, T) magnitudes of a logged (3 B, T) per-body force."""
+    return np.linalg.norm(unsensed.reshape(num_bodies, 3, -1), axis=1)
+
+
 def _unsensed_summary(unsensed: Optional[np.ndarray], body_names, normal_total: np.ndarray) -> dict:
     """What the skin could not see of the object and the desk (``hand.unsensed_external_force``:
     per skinned body, the contact force away from its taxels, the hand's self-contacts left out,
@@ -77,7 +82,7 @@ def _unsensed_summary(unsensed: Optional[np.ndarray], body_names, normal_total: 
     if unsensed is None:
         return {"peak_unsensed_force": None, "unsensed_force_at_peak": None, "unsensed_body_at_peak": None,
                 "peak_all_contact_force": None}
-    per_body = np.linalg.norm(unsensed.reshape(len(body_names), 3, -1), axis=1)  # (B, T)
+    per_body = _unsensed_magnitudes(unsensed, len(body_names))
     total = per_body.sum(0)
     k = int(normal_total.argmax())
     body = body_names[int(per_body[:, k].argmax())] if per_body[:, k].max() > 0 else None
@@ -193,6 +198,6 @@ def run_episode(scenario: Scenario, out_dir: Optional[Path | str] = None, trial:
             "finger_force": part_forces,
         }
         if "hand.unsensed_external_force" in logs:  # (T, B) N, per skinned body (layout.body_names)
-            unsensed = log("hand.unsensed_external_force").reshape(len(station.layout.body_names), 3, -1)
-            summary["trajectory"]["unsensed_force"] = np.linalg.norm(unsensed, axis=1).T
+            summary["trajectory"]["unsensed_force"] = _unsensed_magnitudes(
+                log("hand.unsensed_external_force"), len(station.layout.body_names)).T
     return summary
