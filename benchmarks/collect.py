@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hybrid_ctrl.collect import CollectConfig, collect
+from hybrid_ctrl.demos.collect import CollectConfig, collect
 
 
 def run(workers: int, args, folder: Path) -> dict:

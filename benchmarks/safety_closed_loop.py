@@ -283,7 +283,7 @@ def force_model_check(base, name: str = "potato_chip_cylinder", t_hold: float = 
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import VectorLogSink
 
-    from hybrid_ctrl.diagram import load_safety_limits
+    from hybrid_ctrl.controller import load_safety_limits
     from hybrid_ctrl.scripted import scripted_keyframes
     from plant.station import build_sim_station
     from safety_qp.force_model import FINGERS, ForceModel

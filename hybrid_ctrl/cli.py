@@ -10,34 +10,35 @@
 import argparse
 import importlib
 import json
+import pkgutil
 import sys
 from pathlib import Path
 
+import hybrid_ctrl.commands as package
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.scenario import CONTROLLERS, load_scenario, validate
+from learned_prior.models import describe_models
 from plant.config import ConfigError
-
+from plant.hand_model import joint_table
+from plant.meshcat_skin import start_meshcat
+from plant.objects import load_catalog
+from plant.skin_layout import available_layouts, load_layout
+from plant.station import CONTACT_MODELS
 
 
 def _extra_commands():
     """Sub-command modules in ``hybrid_ctrl/commands/``: each exposes add_parser(subparsers)."""
-    import pkgutil
-
-    import hybrid_ctrl.commands as package
 
     return sorted(f"{package.__name__}.{m.name}" for m in pkgutil.iter_modules(package.__path__))
 
 
 def info(layout_name: str = "paper-384", catalog: str | None = None) -> dict:
     """Hand, skin and catalog as plain data."""
-    from plant.hand_model import joint_table
-    from plant.objects import load_catalog
-    from plant.skin_layout import available_layouts, load_layout
-    from plant.station import CONTACT_MODELS
 
     layout = load_layout(layout_name)
     skin = layout.summary()
     skin["available"] = available_layouts()
     cat = load_catalog(catalog)
-    from learned_prior.models import describe_models
 
     return {
         "hand": {"model": "allegro_hand_right (generated from the public figures)",
@@ -85,8 +86,6 @@ def apply_policy_args(scenario, args, source: str) -> None:
 
 
 def _scenario_from_args(args):
-    from hybrid_ctrl.scenario import load_scenario, validate
-
     scenario = load_scenario(args.scenario)
     source = str(args.scenario or "command line")
     if getattr(args, "object", None):
@@ -116,11 +115,8 @@ def _print_summary(summary: dict, out: Path) -> None:
 
 
 def _run(scenario, trial: int) -> int:
-    from hybrid_ctrl.episode import run_episode
-
     meshcat = None
     if scenario.meshcat:
-        from plant.meshcat_skin import start_meshcat
         meshcat = start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
     out = Path(scenario.output_dir)
@@ -134,8 +130,6 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from hybrid_ctrl.scenario import load_scenario
-
     scenario = load_scenario(args.scenario)
     scenario.output_dir = args.out
     print(f"demo: {scenario.controller} controller, object {scenario.station.object}, "
@@ -144,8 +138,6 @@ def _cmd_demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from hybrid_ctrl.scenario import CONTROLLERS
-
     parser = argparse.ArgumentParser(prog="hybrid-ctrl", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 

@@ -29,13 +29,17 @@ from typing import List, Optional
 
 import numpy as np
 
+from hybrid_ctrl.scripted import ScriptedGraspConfig
+from learned_prior.checkpoint import CheckpointError, check_compatible, read_checkpoint
+from learned_prior.policy import DEFAULT_CHECKPOINT
 from plant.config import ConfigError, load_typed
 from plant.hardware_emulator import EmulatorConfig
 from plant.hardware_station import HardwareConfig
-from plant.objects import ObjectSpec, labels_from_names, load_catalog
-from plant.skin_layout import available_layouts
+from plant.objects import SHAPES, ObjectSpec, labels_from_names, load_catalog
+from plant.skin_layout import available_layouts, load_layout
 from plant.station import CONTACT_MODELS, StationConfig
-from hybrid_ctrl.scripted import ScriptedGraspConfig
+from safety_qp.limits import load_limits
+from sims import scenario_path
 
 CONTROLLERS = ("scripted", "policy")
 STATION_TYPES = ("sim", "hardware")
@@ -176,8 +180,6 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
 
 
 def _validate_scripted(scripted: ScriptedGraspConfig, source: str) -> None:
-    from plant.objects import SHAPES
-
     for key in ("command_noise", "command_noise_time"):
         value = getattr(scripted, key)
         if not value >= 0:
@@ -217,7 +219,6 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
     if safety.limits:
         if not Path(safety.limits).is_file():
             raise ConfigError(source, "safety.limits", f"no such limits file {safety.limits!r}")
-        from safety_qp.limits import load_limits
 
         load_limits(safety.limits)  # its own errors name the limits file, key and value
 
@@ -226,7 +227,6 @@ def policy_checkpoint(policy: PolicyConfig) -> Path:
     """The checkpoint file ``policy`` names (the shipped default when empty)."""
     if policy.checkpoint:
         return Path(policy.checkpoint)
-    from learned_prior.policy import DEFAULT_CHECKPOINT
 
     return DEFAULT_CHECKPOINT
 
@@ -243,8 +243,6 @@ def _validate_policy(scenario: Scenario, source: str) -> None:
                 f"empty (the shipped default) but {str(path)!r} does not exist; train one with "
                 f"`hybrid-ctrl train --model gcn-compact ...` and pass its file")
         raise ConfigError(source, "policy.checkpoint", what)
-    from learned_prior.checkpoint import CheckpointError, check_compatible, read_checkpoint
-    from plant.skin_layout import load_layout
 
     layout_name = (scenario.hardware.skin_layout or scenario.station.skin_layout
                    if scenario.station_type == "hardware" else scenario.station.skin_layout)
@@ -282,7 +280,6 @@ def _validate_hardware(scenario: Scenario, source: str) -> None:
 
 def load_scenario(path: Optional[Path | str] = None) -> Scenario:
     """A scenario from YAML (defaults for every missing key); None gives the shipped default."""
-    from sims import scenario_path
 
     if path is None:
         path = scenario_path("default")

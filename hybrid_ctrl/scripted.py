@@ -35,11 +35,16 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Tuple
 
 import numpy as np
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.solvers import Solve
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from plant import allegro_figures as fig
+from plant.hand_model import HandIndexing, add_hand
 from plant.objects import ObjectSpec
+from plant.station import hand_root_pose
 
 TIP_RADIUS = fig.link("link_3_tip").size[0]
 _PALM = fig.link("palm_link")
@@ -160,11 +165,6 @@ def open_posture(thumb=OPEN_THUMB) -> np.ndarray:
 
 
 def _kinematic_hand(hand_height: float):
-    from pydrake.multibody.plant import MultibodyPlant
-
-    from plant.hand_model import HandIndexing, add_hand
-    from plant.station import hand_root_pose
-
     plant = MultibodyPlant(0.0)
     model = add_hand(plant, hand_root_pose(hand_height))
     plant.Finalize()
@@ -248,8 +248,6 @@ def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.nda
                  tolerance: float = 0.002) -> Tuple[np.ndarray, bool]:
     """Joint angles placing the named tip frames at ``targets`` (within ``tolerance``; a target
     given as a ``(lower, upper)`` pair of corners is a box instead)."""
-    from pydrake.multibody.inverse_kinematics import InverseKinematics
-    from pydrake.solvers import Solve
 
     ik = InverseKinematics(plant)
     q = ik.q()

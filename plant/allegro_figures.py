@@ -23,6 +23,8 @@ DAMPING = 0.015  # N*m*s/rad, every joint
 FINGERS = ("index", "middle", "ring", "thumb")
 """Finger names in joint order: index 0-3, middle 4-7, ring (the paper's "little") 8-11,
 thumb 12-15."""
+PARTS = FINGERS + ("palm",)
+"""The hand's skinned parts: the fingers in joint order, then the palm (per-part force order)."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,7 @@ LINKS: Tuple[LinkFigure, ...] = (
 
 REVOLUTE_JOINTS: Tuple[JointFigure, ...] = tuple(j for j in JOINTS if j.revolute)
 JOINT_NAMES: Tuple[str, ...] = tuple(j.name for j in REVOLUTE_JOINTS)
+NUM_JOINTS = len(JOINT_NAMES)  # 16: index 0-3, middle 4-7, ring 8-11, thumb 12-15
 FINGERTIP_LINKS: Tuple[str, ...] = ("link_3_tip", "link_7_tip", "link_11_tip", "link_15_tip")
 
 

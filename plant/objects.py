@@ -23,15 +23,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional
 
 import numpy as np
 
 from plant.config import ConfigError, as_number, read_yaml
+from plant.labels import LABEL_NAMES, LABEL_PAIRS, label_class, labels_from_names  # noqa: F401 (re-exported)
 
 CATALOG_PATH = Path(__file__).resolve().parent / "data" / "objects.yaml"
-LABEL_NAMES = ("light", "heavy", "hard", "soft", "non_slippery", "slippery")
-LABEL_PAIRS = (("light", "heavy"), ("hard", "soft"), ("non_slippery", "slippery"))
 SHAPES = {"cylinder": ("radius", "length"), "box": ("size",), "sphere": ("radius",), "ellipsoid": ("semi_axes",)}
 SETS = ("train", "untrained", "other")
 
@@ -82,32 +81,6 @@ class ObjectSpec:
         return {"name": self.name, "set": self.set, "labels": list(self.labels),
                 "label_names": self.label_names, "shape": self.shape, "dims": list(self.dims),
                 "mass": self.mass, "friction": self.friction}
-
-
-def label_class(labels: Sequence[float]) -> str:
-    values = np.asarray(labels, dtype=float)
-    if values.shape != (6,) or not np.all(np.isin(values, (0.0, 1.0))):
-        raise ValueError(f"labels must be six 0/1 values in the order {LABEL_NAMES}, got {list(labels)}")
-    names = []
-    for i, pair in enumerate(LABEL_PAIRS):
-        a, b = values[2 * i], values[2 * i + 1]
-        if a + b != 1:
-            raise ValueError(f"labels must set exactly one of {pair}, got {list(labels)}")
-        names.append(pair[0] if a else pair[1])
-    return "-".join(names)
-
-
-def labels_from_names(names: Sequence[str], source: str = "<labels>", key: str = "labels") -> tuple:
-    values = [0.0] * 6
-    for name in names:
-        if name not in LABEL_NAMES:
-            raise ConfigError(source, key, f"unknown label {name!r}; known: {', '.join(LABEL_NAMES)}")
-        values[LABEL_NAMES.index(name)] = 1.0
-    try:
-        label_class(values)
-    except ValueError:
-        raise ConfigError(source, key, f"needs exactly one of each pair {LABEL_PAIRS}, got {list(names)}") from None
-    return tuple(values)
 
 
 def _positive(value, source, key) -> float:
@@ -234,8 +207,7 @@ def add_object(plant, spec: ObjectSpec, resolution_hint: float = 0.01):
     Geometry is registered on the body in its placed orientation, so the body frame is the
     placed frame (x along the hand, y across, z up when resting). Returns (model, body).
     """
-    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
-                                  CalcVolume, ProximityProperties)
+    from pydrake.geometry import AddCompliantHydroelasticProperties, AddContactMaterial, CalcVolume, ProximityProperties
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import CoulombFriction
     from pydrake.multibody.tree import CalcSpatialInertia

@@ -14,6 +14,10 @@ from __future__ import annotations
 import json
 import sys
 
+from learned_prior.checkpoint import CheckpointError
+from learned_prior.demos import DemoFormatError
+from learned_prior.features import analyze
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("analyze-features", help="PCA map of a GCN's node features (the paper's Fig. 7)")
@@ -27,10 +31,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from learned_prior.checkpoint import CheckpointError
-    from learned_prior.demos import DemoFormatError
-    from learned_prior.features import analyze
-
     try:
         result = analyze(args.checkpoint, args.data, args.out, args.last_steps, args.trials, args.layer)
     except (DemoFormatError, CheckpointError, ValueError, IndexError) as error:

@@ -14,6 +14,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from hybrid_ctrl.demos.collect import CollectConfig, collect
+from learned_prior.demos import DemoFormatError, complete_ids, open_demos
+from learned_prior.preprocess import build_split, describe_split
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("collect", help="record scripted demonstrations (HDF5)")
@@ -35,9 +39,6 @@ def add_parser(subparsers) -> None:
 
 
 def print_summary(out: Path) -> None:
-    from learned_prior.demos import open_demos
-    from learned_prior.preprocess import build_split, describe_split
-
     demos = open_demos(out)
     if len(demos) < 2:
         return
@@ -48,9 +49,6 @@ def print_summary(out: Path) -> None:
 
 
 def run(args) -> int:
-    from hybrid_ctrl.collect import CollectConfig, collect
-    from learned_prior.demos import DemoFormatError
-
     cfg = CollectConfig(out=Path(args.out), objects=args.objects, trials=args.trials, workers=args.workers,
                         scenario=args.scenario, catalog=args.catalog, seed=args.seed, duration=args.duration,
                         max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress)
@@ -60,8 +58,6 @@ def run(args) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        from learned_prior.demos import complete_ids
-
         print(f"\ninterrupted: {cfg.out} holds {len(complete_ids(cfg.out))} finished trial(s); "
               f"run the same command again to resume", file=sys.stderr)
         return 130

@@ -12,9 +12,27 @@ Prints a JSON line with what it sent and received when it stops.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.systems.analysis import Simulator
+
+from hybrid_ctrl.cli import main as cli_main
+from hybrid_ctrl.scenario import Scenario, load_scenario
+from plant.config import ConfigError, check_against_schema, read_yaml
+from plant.hardware_emulator import (
+    FAULT_KINDS,
+    EmulatorConfig,
+    FaultWindow,
+    build_hardware_emulator,
+    emulator_context_setup,
+)
+from plant.hardware_station import HardwareConfig
+from plant.station import StationConfig
 
 FAULT_HELP = "inject a fault: drop_status|drop_tactile|freeze_tactile|wrong_fingerprint:START:STOP (s)"
 
@@ -24,19 +42,12 @@ def load_setup(path):
 
     Uses the scenario schema when it has a ``hardware`` field; otherwise reads the
     ``station``, ``hardware`` and ``emulator`` sections on their own."""
-    from plant.config import ConfigError, check_against_schema, read_yaml
-    from plant.hardware_emulator import EmulatorConfig
-    from plant.hardware_station import HardwareConfig
-    from plant.station import StationConfig
 
     emulator_cfg = EmulatorConfig()
     if path is None:
         return StationConfig(), HardwareConfig(), emulator_cfg
     raw = read_yaml(path) or {}
     try:
-        from hybrid_ctrl.scenario import Scenario, load_scenario
-        import dataclasses
-
         has_hardware = "hardware" in {f.name for f in dataclasses.fields(Scenario)}
     except ImportError:
         has_hardware = False
@@ -45,9 +56,6 @@ def load_setup(path):
         station, hardware = scenario.station, scenario.hardware
         emulator_cfg = getattr(scenario, "emulator", emulator_cfg)
     else:
-        from pydrake.common.yaml import yaml_load_typed
-        import yaml
-
         def section(key, schema):
             data = raw.get(key) or {}
             check_against_schema(data, schema, str(path), key)
@@ -65,8 +73,6 @@ def load_setup(path):
 
 
 def parse_fault(text: str):
-    from plant.hardware_emulator import FAULT_KINDS, FaultWindow
-
     try:
         kind, start, stop = text.split(":")
         window = FaultWindow(kind, float(start), float(stop))
@@ -78,10 +84,6 @@ def parse_fault(text: str):
 
 
 def run(args) -> int:
-    from pydrake.systems.analysis import Simulator
-
-    from plant.hardware_emulator import build_hardware_emulator, emulator_context_setup
-
     station_cfg, hardware, emulator_cfg = load_setup(args.scenario)
     if args.lcm_url:
         hardware.lcm_url = args.lcm_url
@@ -135,7 +137,6 @@ def add_parser(subparsers):
 
 def main(argv=None) -> int:
     """``python -m hybrid_ctrl.commands.emulate_hardware ARGS`` = ``hybrid-ctrl emulate-hardware ARGS``."""
-    from hybrid_ctrl.cli import main as cli_main
 
     return cli_main(["emulate-hardware", *(sys.argv[1:] if argv is None else argv)])
 

@@ -2,13 +2,13 @@
 
 from pathlib import Path
 
+from hybrid_ctrl.cli import add_policy_args, apply_policy_args
+from hybrid_ctrl.experiments.evaluate import evaluate, format_table, write_report
+from hybrid_ctrl.scenario import CONTROLLERS, load_scenario, validate
+from plant.objects import load_catalog
+
 
 def _run(args) -> int:
-    from hybrid_ctrl.cli import apply_policy_args
-    from hybrid_ctrl.evaluate import evaluate, format_table, write_report
-    from hybrid_ctrl.scenario import load_scenario, validate
-    from plant.objects import load_catalog
-
     scenario = load_scenario(args.scenario)
     scenario.controller = args.controller
     source = str(args.scenario or "command line")
@@ -30,8 +30,6 @@ def _run(args) -> int:
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="N randomised trials per object; per-object and overall success")
-    from hybrid_ctrl.cli import add_policy_args
-    from hybrid_ctrl.scenario import CONTROLLERS
 
     p.add_argument("--controller", default="scripted", choices=CONTROLLERS)
     add_policy_args(p)

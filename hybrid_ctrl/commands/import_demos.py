@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import sys
 
+from hybrid_ctrl.demos.import_demos import import_recordings
+from learned_prior.demos import DemoFormatError
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("import-demos", help="convert CSV/NPZ recordings into a demos HDF5 file")
@@ -28,9 +31,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from hybrid_ctrl.import_demos import import_recordings
-    from learned_prior.demos import DemoFormatError
-
     try:
         ids = import_recordings(args.inputs, args.format, args.joint_order, args.object, args.out,
                                 args.layout, args.labels, args.rate, args.catalog)

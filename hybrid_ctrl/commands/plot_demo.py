@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import sys
 
+from hybrid_ctrl.demos.plot_demo import plot_trial
+from learned_prior.demos import DemoFormatError
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("plot-demo", help="plot one trial of a demos HDF5 file (PNG)")
@@ -17,9 +20,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from hybrid_ctrl.plot_demo import plot_trial
-    from learned_prior.demos import DemoFormatError
-
     try:
         out = plot_trial(args.path, args.trial, args.out)
     except DemoFormatError as error:

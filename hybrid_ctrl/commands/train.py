@@ -17,6 +17,11 @@ from __future__ import annotations
 import json
 import sys
 
+from learned_prior.checkpoint import CheckpointError
+from learned_prior.demos import DemoFormatError
+from learned_prior.preprocess import PreprocessConfig
+from learned_prior.train import TrainConfig, train
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("train", help="train a learned-prior model (GCN/MLP) on demonstrations")
@@ -57,11 +62,6 @@ def _overrides(args) -> dict:
 
 
 def run(args) -> int:
-    from learned_prior.checkpoint import CheckpointError
-    from learned_prior.demos import DemoFormatError
-    from learned_prior.preprocess import PreprocessConfig
-    from learned_prior.train import TrainConfig, train
-
     cfg = TrainConfig(model=args.model, data=args.data[0] if len(args.data) == 1 else list(args.data), out=args.out, epochs=args.epochs, lr=args.lr,
                       batch=args.batch, use_labels=args.use_labels, seed=args.seed, resume=args.resume,
                       device=args.device, progress=args.progress, threads=args.threads,

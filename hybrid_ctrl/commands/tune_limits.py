@@ -2,6 +2,10 @@
 
 from pathlib import Path
 
+from hybrid_ctrl.experiments.tune_limits import format_table, tune_limits
+from hybrid_ctrl.scenario import load_scenario, validate
+from plant.objects import load_catalog
+
 
 def _scales(text: str):
     try:
@@ -14,10 +18,6 @@ def _scales(text: str):
 
 
 def _run(args) -> int:
-    from hybrid_ctrl.scenario import load_scenario, validate
-    from hybrid_ctrl.tune_limits import format_table, tune_limits
-    from plant.objects import load_catalog
-
     scenario = load_scenario(args.scenario)
     if args.catalog:
         scenario.station.catalog = args.catalog

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybrid_ctrl import collect as collect_module
+from hybrid_ctrl.demos import collect as collect_module
 from hybrid_ctrl.cli import main
-from hybrid_ctrl.collect import DRAW_STRIDE, CollectConfig, collect
+from hybrid_ctrl.demos.collect import DRAW_STRIDE, CollectConfig, collect
 from learned_prior import demos
 from learned_prior.demos import load_demos, open_demos
 

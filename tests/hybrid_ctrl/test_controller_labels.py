@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from hybrid_ctrl.diagram import add_controller, nominal_object_pose, planning_spec
+from hybrid_ctrl.controller import add_controller, planning_spec
+from hybrid_ctrl.diagram import nominal_object_pose
 from hybrid_ctrl.scenario import SafetyConfig, Scenario, validate
 from hybrid_ctrl.scripted import grip_plan
 from plant.config import ConfigError

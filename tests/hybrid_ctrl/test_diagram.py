@@ -8,7 +8,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from hybrid_ctrl.diagram import add_controller, nominal_object_pose
+from hybrid_ctrl.controller import add_controller
+from hybrid_ctrl.diagram import nominal_object_pose
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.scenario import Scenario, SafetyConfig, validate
 from plant.hardware_station import HardwareConfig, build_hardware_station

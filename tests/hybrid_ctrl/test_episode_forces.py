@@ -40,7 +40,7 @@ def _skinned_bodies():
 
 
 def test_the_unsensed_summary_takes_magnitudes_per_body_at_the_peak_tick():
-    from hybrid_ctrl.episode import _unsensed_summary
+    from hybrid_ctrl.summary import unsensed_summary as _unsensed_summary
 
     bodies = ["link_3_tip", "link_15_tip"]
     unsensed = np.zeros((6, 4))  # 2 bodies x 3 axes, 4 ticks

@@ -9,7 +9,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.primitives import LogVectorOutput
 
-from hybrid_ctrl.diagram import build_hardware_loopback
+from hybrid_ctrl.diagram import build_diagram
 from hybrid_ctrl.scenario import Scenario, SafetyConfig, validate
 from plant.hardware_station import HardwareConfig
 from safety_qp.system import STATUS_FALLBACKS, STATUS_SOLVER
@@ -34,7 +34,7 @@ def run():
         logs["tracked"] = LogVectorOutput(emu.GetOutputPort("hand.position_commanded"), builder, 0.01)
         logs["tactile"] = LogVectorOutput(hw.GetOutputPort("hand.tactile"), builder, 0.01)
 
-    loop = build_hardware_loopback(_scenario(), extra=add_logs)
+    loop = build_diagram(_scenario(), loopback=True, extra=add_logs)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     loop.setup_context(context)
@@ -52,7 +52,7 @@ def test_the_controller_half_is_the_sim_one(run):
     half = {"controller", "labels", "safety_filter"}
     wiring = {}
     for (dst, iport), (src, oport) in loop.diagram.connection_map().items():
-        if dst.get_name() in half or src.get_name() in half:
+        if (dst.get_name() in half or src.get_name() in half) and not dst.get_name().startswith("log:"):
             wiring[(dst.get_name(), dst.get_input_port(iport).get_name())] = \
                 (src.get_name(), src.get_output_port(oport).get_name())
     assert wiring == {

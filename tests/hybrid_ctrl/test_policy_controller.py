@@ -8,7 +8,7 @@ import torch
 from pydrake.systems.analysis import Simulator
 
 from hybrid_ctrl.cli import main
-from hybrid_ctrl.diagram import build_hardware_loopback
+from hybrid_ctrl.diagram import build_diagram
 from hybrid_ctrl.scenario import PolicyConfig, Scenario, SafetyConfig, validate
 from hybrid_ctrl.scripted import open_posture
 from learned_prior.checkpoint import save_checkpoint
@@ -93,7 +93,7 @@ def test_the_policy_drives_the_hardware_loopback(checkpoint):
                                  policy=PolicyConfig(checkpoint=str(checkpoint)),
                                  controller_labels_override=["heavy", "hard", "slippery"]), "test")
     scenario.station.object = "sponge"
-    loop = build_hardware_loopback(scenario)
+    loop = build_diagram(scenario, loopback=True)
     wiring = {(dst.get_name(), dst.get_input_port(i).get_name()): (src.get_name(), src.get_output_port(o).get_name())
               for (dst, i), (src, o) in loop.diagram.connection_map().items()}
     assert isinstance(loop.controller.controller, GcnPolicy)

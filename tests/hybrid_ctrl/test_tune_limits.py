@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from hybrid_ctrl import tune_limits as tl
+from hybrid_ctrl.experiments import tune_limits as tl
 from hybrid_ctrl.cli import main
 from hybrid_ctrl.scenario import load_scenario
 from safety_qp.limits import CLASS_KEYS, load_limits
@@ -55,7 +55,6 @@ def test_the_kept_scale(rates, target, expected):
 def test_the_sweep_keeps_the_lowest_scale_that_grasps(monkeypatch, tmp_path):
     """Runs faked: a grasp succeeds when the filter's total limit is at least 9 N. The scaled
     table must reach the runs (through safety.limits) and the kept one must be written."""
-    import hybrid_ctrl.episode
     from safety_qp.limits import load_limits as load
 
     def fake(scenario, trial=0, **kwargs):
@@ -68,7 +67,7 @@ def test_the_sweep_keeps_the_lowest_scale_that_grasps(monkeypatch, tmp_path):
                 "safety_max_force_ratio": 0.9, "safety_total_limit": total, "safety_fallbacks": 0,
                 "safety_clamped_fraction": 0.1}
 
-    monkeypatch.setattr(hybrid_ctrl.episode, "run_episode", fake)
+    monkeypatch.setattr(tl, "run_episode", fake)
     report = tl.tune_limits(load_scenario(), ["potato_chip_cylinder"], 2, tmp_path / "tuned.yaml",
                             scales=(0.5, 0.8, 1.0, 1.3), target_success=0.5)
     entry = report["classes"]["light-hard-slippery"]

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from learned_prior.demos import DemoFormatError, open_demos
+
 FINGER_COLOURS = {"index": "tab:blue", "middle": "tab:orange", "ring": "tab:green", "thumb": "tab:red",
                   "palm": "tab:purple"}
 
@@ -23,8 +25,6 @@ def resolve_trial(demos, key: str) -> str:
     try:
         return demos.ids[int(key)]
     except (ValueError, IndexError):
-        from learned_prior.demos import DemoFormatError
-
         raise DemoFormatError(demos.path, f"no trial {key!r}; {len(demos)} trial(s): "
                                           f"{', '.join(demos.ids[:8])}{' ...' if len(demos) > 8 else ''}") from None
 
@@ -34,8 +34,6 @@ def plot_trial(path, key: str, out) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from learned_prior.demos import open_demos
 
     demos = open_demos(path)
     trial = demos[resolve_trial(demos, key)]

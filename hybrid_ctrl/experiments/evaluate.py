@@ -5,12 +5,15 @@ reproducible from (scenario, seed). Workers run episodes in separate processes.
 """
 
 import copy
-import json
-import multiprocessing
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from hybrid_ctrl.controller import load_safety_limits
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.parallel import parallel_map
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
+from hybrid_ctrl.summary import write_json_atomic
+from plant.objects import load_catalog
 
 TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
               "peak_total_normal_force", "final_total_normal_force", "peak_taxel_normal_force", "compression_peak_mm",
@@ -21,9 +24,6 @@ def _run_one(task) -> dict:
     """One trial's results; a simulation that fails (e.g. diverges to NaN) is a failed trial
     carrying its error, so one bad episode never loses the rest of an evaluation."""
     scenario, trial = task
-    from hybrid_ctrl.episode import run_episode
-    from plant.objects import load_catalog
-
     try:
         summary = run_episode(scenario, trial=trial)
     except RuntimeError as error:
@@ -45,27 +45,6 @@ def trial_scenario(scenario: Scenario, object_name: str, seed: int) -> Scenario:
     return s
 
 
-def parallel_map(function, tasks, workers: int, progress: bool, desc: str, unit: str) -> List:
-    """``[function(t) for t in tasks]`` in order, in ``workers`` spawned processes when more than
-    one, with a progress bar. ``function`` must be importable (module level)."""
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(tasks), desc=desc, unit=unit)
-    results = []
-    if workers > 1 and len(tasks) > 1:
-        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
-            for r in pool.imap(function, tasks):
-                results.append(r)
-                bar and bar.update()
-    else:
-        for task in tasks:
-            results.append(function(task))
-            bar and bar.update()
-    bar and bar.close()
-    return results
-
-
 def mean_present(values):
     """Mean of the values that are not None (None if there are none)."""
     values = [v for v in values if v is not None]
@@ -81,8 +60,6 @@ def max_present(values):
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
              progress: bool = True) -> Dict:
     """Run ``trials`` episodes per object; returns per-trial results and success rates."""
-    from hybrid_ctrl.diagram import load_safety_limits
-
     taxel_max = load_safety_limits(scenario).taxel_max  # the skin's own limit, N on one taxel
     tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
     results = parallel_map(_run_one, tasks, workers, progress, "evaluate", "trial")
@@ -118,8 +95,7 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
 
 def write_report(report: Dict, path: Optional[Path | str]) -> None:
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(report, indent=2))
+        write_json_atomic(path, report)
 
 
 def format_table(report: Dict) -> str:

@@ -37,11 +37,12 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from hybrid_ctrl import __version__
-from learned_prior.demos import (FINGER_FORCE_NAMES, RATE_HZ, Header, Trial, open_demos,
-                                 trial_id, write_demos)
+from learned_prior.demos import FINGER_FORCE_NAMES, RATE_HZ, Header, Trial, open_demos, trial_id, write_demos
 from plant.allegro_figures import JOINT_NAMES
 from plant.config import ConfigError, parse_yaml
 from plant.joint_order import JointOrder, available_joint_orders, joint_order
+from plant.objects import label_class, labels_from_names, load_catalog
+from plant.skin_layout import load_layout
 
 POSE_COLUMNS = ("object_qw", "object_qx", "object_qy", "object_qz", "object_x", "object_y", "object_z")
 FORCE_COLUMNS = tuple(f"force_{n}" for n in FINGER_FORCE_NAMES)
@@ -176,7 +177,6 @@ def recording_to_trial(cols: Dict[str, np.ndarray], tid: str, layout, labels: Se
                        source: str, attrs: dict) -> Trial:
     """One imported recording -> a demos.Trial at 100 Hz in project joint order (``source``
     names the input in errors)."""
-    from plant.objects import label_class
 
     q = cols["q_measured"]
     T = len(q)
@@ -219,8 +219,6 @@ def recording_to_trial(cols: Dict[str, np.ndarray], tid: str, layout, labels: Se
 def import_recordings(inputs: Sequence, fmt: str, joint_order_spec: str, obj: str, out, layout_name="paper-384",
                       labels: Optional[str] = None, rate: Optional[float] = None, catalog=None) -> List[str]:
     """Convert ``inputs`` and add them to ``out`` (created or appended atomically) -> new ids."""
-    from plant.objects import labels_from_names, load_catalog
-    from plant.skin_layout import load_layout
 
     if fmt not in ("csv", "npz"):
         raise ConfigError("import-demos", "format", f"expected csv or npz, got {fmt!r}")

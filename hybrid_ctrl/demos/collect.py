@@ -30,11 +30,24 @@ from pathlib import Path
 from typing import Callable, List, Optional
 
 import numpy as np
+from tqdm import tqdm
 
 from hybrid_ctrl import __version__
-from learned_prior.demos import (DemoFormatError, Header, Trial, complete_ids, merge_demos, open_demos,
-                                 trial_id, write_demos)
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.scenario import load_scenario, validate
+from learned_prior.demos import (
+    DemoFormatError,
+    Header,
+    Trial,
+    complete_ids,
+    merge_demos,
+    open_demos,
+    trial_id,
+    write_demos,
+)
 from plant.config import ConfigError
+from plant.objects import load_catalog
+from plant.skin_layout import load_layout
 
 DRAW_STRIDE = 1000  # pose draw of (slot k, attempt a) = k + DRAW_STRIDE * a
 SUMMARY_ATTRS = ("success", "palm_distance", "orientation_error_deg", "peak_total_normal_force",
@@ -67,7 +80,6 @@ class CollectResult:
 
 def base_scenario(cfg: CollectConfig):
     """The scenario every trial starts from (no recording, no Meshcat, the given seed/duration)."""
-    from hybrid_ctrl.scenario import load_scenario, validate
 
     scenario = load_scenario(cfg.scenario)
     if cfg.catalog:
@@ -88,8 +100,6 @@ def collection_key(scenario) -> str:
 
 
 def header_for(scenario) -> Header:
-    from plant.skin_layout import load_layout
-
     layout = load_layout(scenario.station.skin_layout)
     data = asdict(scenario)
     data["station"]["object"] = None
@@ -110,8 +120,7 @@ def trial_from_summary(tid: str, summary: dict, attrs: dict) -> Trial:
 def run_slot(scenario, obj: str, k: int, max_attempts: int, keep_failed: bool,
              episode_fn: Optional[Callable] = None) -> dict:
     """Simulate slot (obj, k) until an attempt succeeds; runs in a worker."""
-    if episode_fn is None:
-        from hybrid_ctrl.episode import run_episode as episode_fn
+    episode_fn = episode_fn or run_episode
     scenario = copy.deepcopy(scenario)
     scenario.station.object = obj
     last = None
@@ -212,7 +221,6 @@ def finalize(out: Path, header: Header, key: str) -> List[str]:
 
 def collect(cfg: CollectConfig, episode_fn: Optional[Callable] = None) -> CollectResult:
     """Collect the missing trials of ``cfg`` into ``cfg.out``; see the module docstring."""
-    from plant.objects import load_catalog
 
     if not 1 <= cfg.trials <= DRAW_STRIDE:
         raise ConfigError("collect", "trials", f"expected 1..{DRAW_STRIDE}, got {cfg.trials}")
@@ -226,8 +234,6 @@ def collect(cfg: CollectConfig, episode_fn: Optional[Callable] = None) -> Collec
     done = set(in_out) | set(shards)
     jobs = [(o, k) for o in objects for k in range(cfg.trials) if trial_id(o, k) not in done]
     result = CollectResult(out, done_before=sorted(done & {trial_id(o, k) for o in objects for k in range(cfg.trials)}))
-
-    from tqdm import tqdm
 
     bar = tqdm(total=len(objects) * cfg.trials, initial=len(result.done_before), unit="trial",
                desc="collect", disable=not cfg.progress, file=sys.stderr)

@@ -25,8 +25,12 @@ import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from hybrid_ctrl.evaluate import max_present, mean_present, trial_scenario
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.experiments.evaluate import max_present, mean_present, trial_scenario
+from hybrid_ctrl.parallel import parallel_map
 from hybrid_ctrl.scenario import Scenario
+from plant.objects import load_catalog
+from safety_qp.limits import CLASS_KEYS, DEFAULT_KEY, LimitsTable, load_limits
 
 DEFAULT_SCALES = (0.5, 0.7, 0.85, 1.0, 1.3)
 SCALED_FIELDS = ("finger_max", "total_max")
@@ -41,7 +45,6 @@ def scale_table(table, key: str, factor: float, object_names: Sequence[str] = ()
     """``table`` with class ``key``'s ``finger_max``/``total_max`` (and those of the per-object
     overrides of ``object_names``) multiplied by ``factor``; ``min_grip`` capped at the new
     ``total_max``."""
-    from safety_qp.limits import LimitsTable
 
     if not factor > 0:
         raise ValueError(f"scale: expected a positive factor, got {factor!r}")
@@ -75,7 +78,6 @@ def _fields_text(fields: Dict[str, float]) -> str:
 
 def limits_yaml(table, header: str = "") -> str:
     """The table as YAML text in the schema of ``safety_qp/data/limits.yaml``."""
-    from safety_qp.limits import CLASS_KEYS, DEFAULT_KEY
 
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [f"taxel_max: {_num(table.taxel_max)}", "", "default:",
@@ -126,7 +128,6 @@ def _run_one(task) -> dict:
     """One run's results; a simulation that fails (e.g. diverges) is a failed run carrying its
     error, as in :func:`hybrid_ctrl.evaluate.evaluate`."""
     scenario, trial, key, scale = task
-    from hybrid_ctrl.episode import run_episode
 
     try:
         summary = run_episode(scenario, trial=trial)
@@ -160,8 +161,6 @@ def sweep(scenario: Scenario, objects: Sequence[str], trials: int, seed: int = 0
           base_limits: Optional[str] = None, progress: bool = False) -> dict:
     """Run the sweep; returns the report (``classes``: per class the runs, rates and the kept
     scale; ``table``: the tuned :class:`safety_qp.limits.LimitsTable`, not JSON)."""
-    from plant.objects import load_catalog
-    from safety_qp.limits import load_limits
 
     if trials < 1:
         raise ValueError(f"trials: expected at least 1, got {trials}")
@@ -227,8 +226,6 @@ def _effective_limit(table, key: str, names: Sequence[str]) -> float:
 
 
 def _run(tasks, workers: int, progress: bool) -> List[dict]:
-    from hybrid_ctrl.evaluate import parallel_map
-
     return parallel_map(_run_one, tasks, workers, progress, "tune-limits", "run")
 
 
@@ -304,7 +301,6 @@ def tune_limits(scenario: Scenario, objects: Sequence[str], trials: int, out: Pa
         lines.append(f"  {key}: x{entry['chosen_scale']:g}" + ("" if entry["reached_target"] else
                                                                " (target not reached: best success rate)"))
     write_limits(report["table"], yaml_path, "\n".join(lines) + "\n")
-    from safety_qp.limits import load_limits
 
     load_limits(yaml_path)  # what it wrote must load
     plot_sweep(report, png_path)

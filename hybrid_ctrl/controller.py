@@ -1,0 +1,220 @@
+"""The controller half of the diagram: labels, the proposer and the safety filter.
+
+::
+
+    labels (constant) ----------------------------+
+    controller (scripted or policy) -----------> SafetyFilter --> station "hand.position_command"
+                 station "hand.state", "hand.tactile" --^   (only when scenario.safety.enabled)
+
+``scenario.controller`` picks the ``controller`` system: ``scripted``, the demonstrator's
+:class:`~hybrid_ctrl.scripted.JointTrajectorySource` (keyframes planned for the object's
+pose), or ``policy``, the learned prior (:mod:`learned_prior.policy`) loaded from
+``scenario.policy`` (closed loop: it reads ``hand.state``, ``hand.tactile`` and the labels
+every control period; it never sees the object's pose). Either way the hand starts in the
+demonstrator's open posture (:func:`hybrid_ctrl.scripted.open_posture`), where every
+demonstration the policy learned from started.
+
+:func:`add_controller` connects only to the station's exported hand ports
+(:mod:`plant.ports`), which the sim and the hardware station both export with the same sizes:
+it never knows which one it drives.
+
+The labels the filter gets: the object's (from the catalog), or
+``scenario.safety.labels_override`` (the wrong-label test); with an override the filter uses
+that label row of the limits table alone, without the object's per-name overrides. The labels
+the controller plans with: the object's, or ``scenario.controller_labels_override``
+(:func:`planning_spec`). The two overrides are independent, so the paper's wrong-label test is
+"controller told wrong labels, filter told the true ones".
+"""
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Dict, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
+
+from hybrid_ctrl.disturbance import CommandDisturbance
+from hybrid_ctrl.scenario import Scenario, policy_checkpoint
+from hybrid_ctrl.scripted import JointTrajectorySource, open_posture, scripted_keyframes
+from learned_prior.numpy_inference import set_blas_threads
+from learned_prior.policy import GcnPolicy
+from plant import ports
+from plant.labels import labels_from_names
+from plant.objects import ObjectSpec
+from plant.station import hand_root_pose
+from safety_qp.limits import LimitsTable, load_limits
+from safety_qp.meshcat_safety import SafetyVisualizer
+from safety_qp.system import SafetyFilter
+
+
+@dataclass
+class ControllerHandles:
+    """What :func:`add_controller` added to the builder."""
+
+    controller: object  # the proposal source (JointTrajectorySource or the policy system)
+    labels: object  # ConstantVectorSource of the 6 labels
+    safety: Optional[object]  # safety_qp.system.SafetyFilter, or None (safety disabled)
+    visualizer: Optional[object]  # safety_qp.meshcat_safety.SafetyVisualizer, or None
+    proposal: object  # output port: the proposed joint targets
+    command: object  # output port connected to the station's hand.position_command
+    label_values: np.ndarray  # (6,) what the labels source gives
+    limits_object: Optional[str]  # the object name the filter's per-object overrides use
+    initial_positions: np.ndarray  # (16,) the hand's start: the trajectory's first knot (open posture)
+    ik_converged: Optional[bool]  # None for the policy (it plans nothing)
+    keyframes: Tuple[list, list] = field(default_factory=lambda: ([], []))  # (times, knots)
+    undisturbed: Optional[object] = None  # output port: the demonstrator's command before scripted.command_noise
+
+    def status_ports(self) -> Dict[str, object]:
+        """The controller half's status outputs to log: ``safety.status``, ``policy.status``."""
+        out = {}
+        if self.safety is not None:
+            out["safety.status"] = self.safety.GetOutputPort("status")
+        if self.controller.HasOutputPort("status"):
+            out["policy.status"] = self.controller.GetOutputPort("status")
+        return out
+
+
+def controller_labels(scenario: Scenario, spec: ObjectSpec, source: str = "<scenario>"
+                      ) -> Tuple[np.ndarray, Optional[str]]:
+    """(labels the filter is told, object name for the per-object limits)."""
+    override = scenario.safety.labels_override
+    if override:
+        return np.array(labels_from_names(override, source, "safety.labels_override")), None
+    return np.asarray(spec.labels, dtype=float), spec.name
+
+
+def planning_spec(scenario: Scenario, spec: ObjectSpec, source: str = "<scenario>") -> ObjectSpec:
+    """The object as the controller is told about it: ``spec`` with
+    ``scenario.controller_labels_override`` as its labels when that is set (same geometry)."""
+    override = scenario.controller_labels_override
+    if not override:
+        return spec
+    return dataclasses.replace(spec, labels=labels_from_names(override, source, "controller_labels_override"))
+
+
+def load_safety_limits(scenario: Scenario) -> LimitsTable:
+    """The limits table the scenario's filter uses (the shipped one when ``safety.limits`` is empty)."""
+    return load_limits(scenario.safety.limits or None)
+
+
+def check_station(station_diagram, layout) -> None:
+    """ValueError unless ``station_diagram`` exports the hand ports with the sizes for ``layout``."""
+    for name, size in ports.port_sizes(layout.num_taxels).items():
+        is_input = name == ports.HAND_POSITION_COMMAND
+        has = station_diagram.HasInputPort(name) if is_input else station_diagram.HasOutputPort(name)
+        if not has:
+            raise ValueError(f"station {station_diagram.get_name()!r} exports no port {name!r}")
+        port = station_diagram.GetInputPort(name) if is_input else station_diagram.GetOutputPort(name)
+        if port.size() != size:
+            raise ValueError(f"station port {name!r} has size {port.size()}, expected {size} "
+                             f"(layout {layout.name}: {layout.num_taxels} taxels)")
+
+
+def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec,
+                   object_pose_xy_yaw: Sequence[float], layout, meshcat=None, noise_seed: int = 0) -> ControllerHandles:
+    """Add the controller half for ``scenario`` to ``builder`` and drive ``station_diagram``.
+
+    ``station_diagram``: the station as a system already in ``builder`` (sim or hardware);
+    ``spec``: the object (the controller is told :func:`planning_spec`'s labels);
+    ``object_pose_xy_yaw``: (x, y, yaw deg) the scripted demonstrator plans for (unused by the
+    policy); ``layout``: the station's skin layout. Systems added (by name): ``controller``,
+    ``labels`` (``controller_labels`` too for a policy told other labels than the filter), and
+    with ``scenario.safety.enabled`` ``safety_filter`` (plus ``safety_visualizer`` when
+    ``meshcat`` is given). With ``scenario.scripted.command_noise`` > 0 a
+    ``command_disturbance`` (seeded by ``noise_seed``) disturbs the demonstrator's command
+    before the filter and the station; ``undisturbed`` is then the demonstrator's own output."""
+    check_station(station_diagram, layout)
+    label_values, limits_object = controller_labels(scenario, spec)
+    labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
+    undisturbed = None
+    if scenario.controller == "policy":
+        controller = _add_policy(builder, station_diagram, scenario, spec, labels, label_values, layout)
+        times, knots, ik_ok = [0.0], [open_posture()], None
+        proposal = controller.GetOutputPort("proposal")
+    else:
+        controller, times, knots, ik_ok = _add_scripted(builder, scenario, spec, object_pose_xy_yaw)
+        proposal = controller.get_output_port()
+        if scenario.scripted.command_noise > 0:
+            undisturbed, proposal = proposal, _add_disturbance(builder, scenario, proposal, noise_seed)
+    command, safety, visualizer = proposal, None, None
+    if scenario.safety.enabled:
+        safety = _add_safety(builder, station_diagram, scenario, layout, limits_object, proposal, labels,
+                             np.asarray(knots[0]))
+        command = safety.GetOutputPort("position_command")
+        if meshcat is not None:
+            visualizer = _add_safety_visualizer(builder, station_diagram, scenario, meshcat, safety, proposal, command)
+    builder.Connect(command, station_diagram.GetInputPort(ports.HAND_POSITION_COMMAND))
+    return ControllerHandles(controller, labels, safety, visualizer, proposal, command, label_values,
+                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots), undisturbed)
+
+
+def _add_scripted(builder, scenario: Scenario, spec: ObjectSpec, object_pose_xy_yaw):
+    """The demonstrator's keyframes for the object at (x, y, yaw): (system, times, knots, ik_ok)."""
+    x, y, yaw = (float(v) for v in object_pose_xy_yaw)
+    p_WO = np.array([x, y, spec.half_height])
+    times, knots, ik_ok = scripted_keyframes(planning_spec(scenario, spec), p_WO,
+                                             scenario.station.hand_height, yaw, scenario.scripted)
+    controller = builder.AddNamedSystem("controller", JointTrajectorySource(times, knots, scenario.control_period))
+    return controller, times, knots, bool(ik_ok)
+
+
+def _add_disturbance(builder, scenario: Scenario, proposal, noise_seed: int):
+    """DART noise on the demonstrator's command (:class:`CommandDisturbance`); -> disturbed port."""
+    noise = scenario.scripted
+    disturbance = builder.AddNamedSystem("command_disturbance", CommandDisturbance(
+        noise.command_noise, noise.command_noise_time, scenario.control_period, scenario.duration, noise_seed))
+    builder.Connect(proposal, disturbance.get_input_port())
+    return disturbance.get_output_port()
+
+
+def _add_safety(builder, station_diagram, scenario: Scenario, layout, limits_object, proposal, labels,
+                initial_command: np.ndarray) -> SafetyFilter:
+    """The filter between ``proposal`` and the station; held while the hardware reports a fault."""
+    keys = ("contact_memory", "force_rise_time", "free_finger_speed", "free_finger_engage",
+            "free_finger_ramp", "max_joint_speed", "contact_finger_speed")
+    safety = builder.AddNamedSystem("safety_filter", SafetyFilter(
+        layout, load_safety_limits(scenario), limits_object, horizon=scenario.safety.horizon,
+        kp=scenario.station.gains.kp, control_period=scenario.control_period,
+        initial_command=initial_command, **{key: getattr(scenario.safety, key) for key in keys}))
+    builder.Connect(proposal, safety.GetInputPort("proposal"))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), safety.GetInputPort(ports.HAND_STATE))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_TACTILE), safety.GetInputPort(ports.HAND_TACTILE))
+    builder.Connect(labels.get_output_port(), safety.GetInputPort("labels"))
+    if station_diagram.HasOutputPort(ports.HARDWARE_FAULT):  # hold while the hand is not live
+        fault = station_diagram.GetOutputPort(ports.HARDWARE_FAULT)
+        flag = builder.AddNamedSystem("fault_flag", MatrixGain(np.eye(1, fault.size())))
+        builder.Connect(fault, flag.get_input_port())
+        builder.Connect(flag.get_output_port(), safety.GetInputPort("hold"))
+    return safety
+
+
+def _add_safety_visualizer(builder, station_diagram, scenario: Scenario, meshcat, safety, proposal, command):
+    visualizer = builder.AddNamedSystem("safety_visualizer", SafetyVisualizer(
+        meshcat, scenario.control_period, hand_root_pose(scenario.station.hand_height),
+        kinematics=safety.core.force_model.kinematics))
+    builder.Connect(safety.GetOutputPort("status"), visualizer.GetInputPort("status"))
+    builder.Connect(proposal, visualizer.GetInputPort("proposal"))
+    builder.Connect(command, visualizer.GetInputPort("position_command"))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), visualizer.GetInputPort(ports.HAND_STATE))
+    return visualizer
+
+
+def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec, labels,
+                label_values: np.ndarray, layout):
+    """Add the policy system (named ``controller``) and connect its inputs; the labels it reads
+    are the controller's (:func:`planning_spec`), a ``controller_labels`` source when they differ
+    from the filter's."""
+    if scenario.policy.threads > 0:  # torch's threads and numpy's BLAS threads (process-wide)
+        torch.set_num_threads(int(scenario.policy.threads))
+        set_blas_threads(int(scenario.policy.threads))
+    policy = builder.AddNamedSystem("controller", GcnPolicy(
+        str(policy_checkpoint(scenario.policy)), layout, scenario.control_period, blend=scenario.policy.blend))
+    planned = np.asarray(planning_spec(scenario, spec).labels, dtype=float)
+    if not np.array_equal(planned, label_values):
+        labels = builder.AddNamedSystem("controller_labels", ConstantVectorSource(planned))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), policy.GetInputPort(ports.HAND_STATE))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_TACTILE), policy.GetInputPort(ports.HAND_TACTILE))
+    builder.Connect(labels.get_output_port(), policy.GetInputPort("labels"))
+    return policy

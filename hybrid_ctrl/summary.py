@@ -1,0 +1,270 @@
+"""The episode summary, one module for sim and hardware runs.
+
+Every run reports what both stations measure: the object and its labels, the controller, the
+real-time factor, the skin's peak and final total normal force (sum of the taxel normals, N)
+and hardest taxel, the safety filter's figures against the label class's total limit
+(:func:`safety_summary`), the policy's (:func:`policy_summary`) and the excursions over 1.1x
+the limit (:func:`hybrid_ctrl.excursions.force_excursions`). A sim run adds the object's
+initial and final pose, its lift, the success verdict (:mod:`hybrid_ctrl.success`), the
+compression of soft objects (the deepest penetration of the hand into the object, mm) and the
+contact force the skin could not see; a hardware run adds the loop's jitter, the faults and the
+commands sent.
+
+Written JSON is strict: a value that does not exist or is not finite is ``null``.
+"""
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from hybrid_ctrl import __version__
+from hybrid_ctrl.controller import ControllerHandles, load_safety_limits, planning_spec
+from hybrid_ctrl.diagram import HybridDiagram
+from hybrid_ctrl.excursions import force_excursions
+from hybrid_ctrl.scenario import Scenario, policy_checkpoint
+from hybrid_ctrl.success import evaluate_grasp
+from learned_prior.policy import STATUS_HOLDS, STATUS_UPDATES
+from plant import ports
+from plant.allegro_figures import PARTS
+from plant.labels import label_names_of
+from plant.meshcat_skin import save_recording
+from plant.objects import ObjectSpec
+from safety_qp.limits import ALL_KEYS, class_key
+from safety_qp.system import STATUS_CLAMPED, STATUS_FALLBACKS, STATUS_SOLVER
+
+FINGER_FORCE_ORDER = PARTS  # per-part force columns: index, middle, ring, thumb, palm
+
+
+def strict(value):
+    """``value`` with every non-finite float (NaN, inf) replaced by None, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict(v) for v in value]
+    if isinstance(value, np.generic):
+        return strict(value.item())
+    return value
+
+
+def write_json_atomic(path: Path | str, data) -> Path:
+    """Write ``data`` as strict JSON to ``path`` atomically (temp file in the same folder, fsync,
+    rename): a reader sees the old file or the whole new one, never a part."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(strict(data), indent=2, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_outputs(summary: dict, out_dir: Optional[Path | str], meshcat=None) -> None:
+    """Write ``summary.json`` (and ``recording.html`` from ``meshcat``) into ``out_dir``."""
+    if out_dir is None:
+        return
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if meshcat is not None:
+        save_recording(meshcat, out / "recording.html")
+        summary["recording"] = str(out / "recording.html")
+    write_json_atomic(out / "summary.json", summary)
+
+
+def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHandles,
+                   normal_total: np.ndarray, status: Optional[np.ndarray]) -> dict:
+    """The summary's safety fields.
+
+    ``normal_total``: (T,) measured total normal force at the control steps; ``status``: (7, T)
+    the filter's status at the same steps (None: safety disabled).
+    ``safety_max_force_ratio`` is max over the steps of measured total / the total limit of the
+    labels' row (the row the filter uses; with safety disabled, the row it would use), so runs
+    with and without the filter compare."""
+    key = class_key(handles.label_values)
+    row = load_safety_limits(scenario).row(key, handles.limits_object)
+    normal_total = np.asarray(normal_total, float)
+    out = {
+        "safety_enabled": bool(scenario.safety.enabled),
+        "safety_labels": label_names_of(handles.label_values),
+        "controller_labels": planning_spec(scenario, spec).label_names,
+        "safety_limits_row": key,
+        "safety_limits_class_index": ALL_KEYS.index(key),
+        "safety_total_limit": float(row.total_max),
+        "safety_max_force_ratio": float(normal_total.max() / row.total_max) if normal_total.size else None,
+        "safety_fallbacks": None,
+        "safety_clamped_fraction": None,
+        "safety_ticks": 0,
+    }
+    if status is not None and status.size:
+        ran = status[STATUS_SOLVER] != 0
+        out["safety_ticks"] = int(ran.sum())
+        out["safety_fallbacks"] = int(status[STATUS_FALLBACKS, -1])
+        out["safety_clamped_fraction"] = float(status[STATUS_CLAMPED, ran].mean()) if ran.any() else 0.0
+    return out
+
+
+def policy_summary(scenario: Scenario, status: Optional[np.ndarray]) -> dict:
+    """The summary's policy fields (empty for the scripted controller): the checkpoint file
+    and, from the policy's ``status`` log (3, T), its forward passes and held ticks."""
+    if status is None:
+        return {}
+    return {"policy_checkpoint": str(policy_checkpoint(scenario.policy)),
+            "policy_blend": float(scenario.policy.blend),
+            "policy_updates": int(status[STATUS_UPDATES, -1]) if status.size else 0,
+            "policy_holds": int(status[STATUS_HOLDS, -1]) if status.size else 0}
+
+
+def part_forces(tactile: np.ndarray, fingers: np.ndarray) -> np.ndarray:
+    """(T, 5) total normal force per part (:data:`FINGER_FORCE_ORDER`) of tactile (N, 3, T)."""
+    return np.stack([tactile[fingers == part, 2, :].sum(0) for part in FINGER_FORCE_ORDER], 1)
+
+
+def palm_share_at_peak(tactile: np.ndarray, fingers: np.ndarray, normal_total: np.ndarray) -> float:
+    """The palm's part of the total normal force at the step where the total peaks (0 if none)."""
+    if not normal_total.size:
+        return 0.0
+    k = int(np.argmax(normal_total))
+    total = float(normal_total[k])
+    return float(tactile[fingers == "palm", 2, k].sum() / total) if total > 0 else 0.0
+
+
+def unsensed_magnitudes(unsensed: np.ndarray, num_bodies: int) -> np.ndarray:
+    """(B, T) magnitudes of a logged (3 B, T) per-body force."""
+    return np.linalg.norm(unsensed.reshape(num_bodies, 3, -1), axis=1)
+
+
+def unsensed_summary(unsensed: Optional[np.ndarray], body_names, normal_total: np.ndarray) -> dict:
+    """What the skin could not see of the object and the desk (``hand.unsensed_external_force``:
+    per skinned body, the contact force away from its taxels, the hand's self-contacts left out,
+    (3 B, T)): the largest sum over bodies of its magnitude, that sum at the tick of the peak
+    total normal force, the body carrying most of it then, and the largest all-contact force: the
+    skin's normal total plus that sum, tick by tick (None: none)."""
+    if unsensed is None or not normal_total.size:
+        return {"peak_unsensed_force": None, "unsensed_force_at_peak": None, "unsensed_body_at_peak": None,
+                "peak_all_contact_force": None}
+    per_body = unsensed_magnitudes(unsensed, len(body_names))
+    total = per_body.sum(0)
+    k = int(normal_total.argmax())
+    body = body_names[int(per_body[:, k].argmax())] if per_body[:, k].max() > 0 else None
+    return {"peak_unsensed_force": float(total.max()), "unsensed_force_at_peak": float(total[k]),
+            "unsensed_body_at_peak": body, "peak_all_contact_force": float((normal_total + total).max())}
+
+
+def quat_tilt_deg(q_wxyz: np.ndarray) -> float:
+    """Angle between the object's body z axis and the world z axis (deg)."""
+    w, x, y, z = q_wxyz / np.linalg.norm(q_wxyz)
+    zz = 1 - 2 * (x * x + y * y)
+    return float(np.degrees(np.arccos(np.clip(zz, -1, 1))))
+
+
+def episode_summary(hd: HybridDiagram, context, wall: float) -> dict:
+    """The summary of a finished run of ``hd`` (its root ``context``), ``wall`` s of wall time."""
+    scenario, spec, layout, handles = hd.scenario, hd.spec, hd.layout, hd.controller
+    tactile = hd.log(ports.HAND_TACTILE, context).reshape(layout.num_taxels, 3, -1)
+    normal_total = tactile[:, 2, :].sum(0)
+    forces = part_forces(tactile, layout.fingers)
+    sim_time = context.get_time()
+    summary = {
+        "version": __version__,
+        "station_type": scenario.station_type,
+        "object": spec.name,
+        "labels": list(spec.labels),
+        "label_class": spec.label_class,
+        "controller": scenario.controller,
+        "skin_layout": layout.name,
+        "duration": scenario.duration,
+        "sim_time": sim_time,
+        "wall_time": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "ik_converged": handles.ik_converged,
+        "peak_total_normal_force": float(normal_total.max()) if normal_total.size else 0.0,
+        "final_total_normal_force": float(normal_total[-1]) if normal_total.size else 0.0,
+        "peak_taxel_normal_force": float(tactile[:, 2, :].max()) if normal_total.size else 0.0,
+        "palm_share_at_peak": palm_share_at_peak(tactile, layout.fingers, normal_total),
+        **safety_summary(scenario, spec, handles, normal_total,
+                         hd.log("safety.status", context) if handles.safety is not None else None),
+        **policy_summary(scenario, hd.log("policy.status", context) if "policy.status" in hd.logs else None),
+    }
+    summary.update(_sim_fields(hd, context, normal_total) if hd.emulator is None and hd.station_type == "sim"
+                   else _hardware_fields(hd, context))
+    summary["safety_excursions"] = force_excursions(forces, summary["safety_total_limit"], FINGER_FORCE_ORDER,
+                                                    hd.log_times(context))
+    summary["scenario"] = asdict(scenario)
+    return summary
+
+
+def _sim_fields(hd: HybridDiagram, context, normal_total: np.ndarray) -> dict:
+    spec, st = hd.spec, hd.scenario.station
+    obj = hd.log(ports.OBJECT_STATE, context)
+    penetration = hd.log(ports.OBJECT_PENETRATION, context)[0]
+    final_q = obj[:7, -1]
+    x, y, yaw = hd.object_pose
+    unsensed = hd.log(ports.HAND_UNSENSED_EXTERNAL_FORCE, context) \
+        if ports.HAND_UNSENSED_EXTERNAL_FORCE in hd.logs else None
+    return {
+        "trial": hd.trial,
+        "seed": hd.scenario.randomization.seed,
+        "contact_model": st.contact_model,
+        "initial_pose": {"xyz": [x, y, float(spec.half_height)], "yaw_deg": yaw},
+        "final_pose": {"xyz": final_q[4:7].tolist(), "quaternion_wxyz": final_q[:4].tolist(),
+                       "tilt_deg": quat_tilt_deg(final_q[:4])},
+        "lift": float(final_q[6] - spec.half_height),
+        **evaluate_grasp(spec, final_q[4:7], final_q[:4], st.hand_height).as_dict(),
+        **unsensed_summary(unsensed, hd.layout.body_names, normal_total),
+        "soft": spec.soft,
+        "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,
+        "compression_final_mm": float(penetration[-1] * 1e3) if spec.soft else None,
+    }
+
+
+def _hardware_fields(hd: HybridDiagram, context) -> dict:
+    fault = hd.log(ports.HARDWARE_FAULT, context)
+    q = hd.log(ports.HAND_STATE, context)[:16]
+    hw = hd.hardware
+    return {
+        "lcm_url": hd.scenario.hardware.lcm_url,
+        "object_pose_planned": dict(zip(("x", "y", "yaw_deg"), hd.object_pose)),
+        "loop_jitter": hw.jitter.stats(),
+        "fault_fraction": float(np.mean(fault[0] > 0)) if fault.size else None,
+        "commands_published": int(hw.systems["publisher"].num_published),
+        "status_received": bool(np.any(fault[0] == 0)) if fault.size else False,
+        "final_q": q[:, -1].tolist() if q.size else None,
+    }
+
+
+def trajectory(hd: HybridDiagram, context) -> dict:
+    """The run's arrays at the control period: ``time`` (T,), ``q_measured`` and ``q_commanded``
+    (T,16), ``tactile`` (T,3N), ``finger_force`` (T,5); sim only: ``object_pose`` (T,7)
+    [qw qx qy qz x y z] and ``unsensed_force`` (T,B) per skinned body. With
+    ``scripted.command_noise`` > 0, ``q_commanded`` is the demonstrator's undisturbed command."""
+    handles = hd.controller
+    forces = part_forces(hd.log(ports.HAND_TACTILE, context).reshape(hd.layout.num_taxels, 3, -1),
+                         hd.layout.fingers)
+    out = {
+        "time": hd.log_times(context),
+        "q_measured": hd.log(ports.HAND_STATE, context)[:16].T,
+        "q_commanded": hd.log("controller.undisturbed" if handles.undisturbed is not None
+                              else ports.HAND_POSITION_COMMANDED, context).T,
+        "tactile": hd.log(ports.HAND_TACTILE, context).T,
+        "finger_force": forces,
+    }
+    if ports.OBJECT_STATE in hd.logs:
+        out["object_pose"] = hd.log(ports.OBJECT_STATE, context)[:7].T
+    if ports.HAND_UNSENSED_EXTERNAL_FORCE in hd.logs:  # (T, B) N, per skinned body (layout.body_names)
+        out["unsensed_force"] = unsensed_magnitudes(hd.log(ports.HAND_UNSENSED_EXTERNAL_FORCE, context),
+                                                    len(hd.layout.body_names)).T
+    return out
