@@ -136,7 +136,7 @@ def build_diagram(scenario: Scenario, meshcat=None, lcm=None, *, trial: int = 0,
         if loopback:
             emulator = build_hardware_emulator(None, scenario.hardware, lcm, scenario.emulator, scenario.station)
             emulator_system = builder.AddNamedSystem("emulator", emulator.diagram)
-        station = build_hardware_station(scenario.hardware, layout, lcm, None if loopback else meshcat)
+        station = build_hardware_station(scenario.hardware, None if loopback else meshcat, lcm=lcm, layout=layout)
         spec = emulator.station.object_spec if loopback else scenario_object(scenario)
         pose, logged = nominal_object_pose(scenario), HARDWARE_LOGGED
     else:

@@ -94,7 +94,7 @@ def layout_from_demos(demos):
 
     header = demos.header
     if header.layout_yaml:
-        layout = parse_layout(parse_yaml(header.layout_yaml), f"{demos.path}:/layout/yaml")
+        layout = parse_layout(header.layout_yaml, f"{demos.path}:/layout/yaml")
     else:
         layout = load_layout(header.layout_name, check_surface=False)
     if layout.fingerprint != header.layout_fingerprint:

@@ -8,11 +8,13 @@ type is reported as ``FILE: key.path: problem (got VALUE)`` with the known keys 
 from __future__ import annotations
 
 import dataclasses
+import re
 import typing
 from pathlib import Path
 from typing import Any, Optional, Type, TypeVar
 
 import yaml
+from pydrake.common.yaml import yaml_load_typed
 
 T = TypeVar("T")
 
@@ -124,21 +126,57 @@ def check_against_schema(data: Any, schema: type, source: str, path: str = "") -
     raise ConfigError(source, here, f"unsupported schema type {_type_name(schema)}")
 
 
-def load_typed(path: Path | str, schema: Type[T], defaults: Optional[T] = None) -> T:
-    """Load ``path`` into dataclass ``schema`` with Drake's ``yaml_load_typed``, validated first."""
-    from pydrake.common.yaml import yaml_load_typed
-
-    data = read_yaml(path)
+def parse_typed(text: str, schema: Type[T], source: str, defaults: Optional[T] = None) -> T:
+    """YAML ``text`` into dataclass ``schema`` with Drake's ``yaml_load_typed``, after the
+    schema pre-check (:func:`check_against_schema`); errors name ``source``, the key and the value."""
+    try:
+        data = parse_yaml(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(source, "", f"not valid YAML: {error}") from error
     if data is None:
-        data = {}
-    check_against_schema(data, schema, str(path))
+        data, text = {}, "{}"
+    check_against_schema(data, schema, source)
     kwargs = {"defaults": defaults} if defaults is not None else {}
     try:
-        return yaml_load_typed(schema=schema, data=yaml.safe_dump(data), **kwargs)
-    except (RuntimeError, ValueError) as error:  # anything the pre-check did not catch
-        raise ConfigError(str(path), "", str(error)) from error
+        return yaml_load_typed(schema=schema, data=text, **kwargs)
+    except (RuntimeError, ValueError, TypeError) as error:  # anything the pre-check did not catch
+        raise ConfigError(source, "", str(error)) from error
+
+
+def load_typed(path: Path | str, schema: Type[T], defaults: Optional[T] = None) -> T:
+    """Load the YAML file ``path`` into dataclass ``schema`` (:func:`parse_typed`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(str(path), "", "no such file")
+    return parse_typed(path.read_text(), schema, str(path), defaults)
 
 
 def require(condition: bool, source: str, key: str, message: str) -> None:
     if not condition:
         raise ConfigError(source, key, message)
+
+
+def check_range(value, low: float, high: float, source: str, key: str, unit: str = "",
+                low_open: bool = False) -> float:
+    """``value`` as a float if it is finite and in [low, high] (``(low, high]`` with
+    ``low_open``), else :class:`ConfigError` naming ``source``, ``key``, the range and the value."""
+    number = as_number(value)
+    below = number is not None and (number <= low if low_open else number < low)
+    if number is None or number != number or number in (float("inf"), float("-inf")) or below or number > high:
+        bracket = "(" if low_open else "["
+        unit = f" {unit}" if unit else ""
+        raise ConfigError(source, key, f"expected a finite number in {bracket}{low:g}, {high:g}]{unit}, got {value!r}")
+    return number
+
+
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}"
+"""A name that may become a file name or an HDF5 group: letters, digits, ``_ . -``, at most 64
+characters, starting with a letter or digit (so no ``/``, no ``..``, never empty)."""
+
+
+def check_name(name, source: str, key: str) -> str:
+    """``name`` if it matches :data:`NAME_PATTERN`, else :class:`ConfigError` naming it."""
+    if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name) or ".." in name:
+        raise ConfigError(source, key, f"expected a name of letters, digits, '_', '.', '-' (at most 64, "
+                                       f"starting with a letter or digit, no '..'), got {name!r}")
+    return name

@@ -5,14 +5,13 @@ from __future__ import annotations
 from typing import Tuple
 
 import numpy as np
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import DiagramBuilder
+
+from plant.hand_model import add_hand
 
 
 def _hand_scene():
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-    from pydrake.systems.framework import DiagramBuilder
-
-    from plant.hand_model import add_hand
-
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_hand(plant, scene_graph=scene_graph)

@@ -20,6 +20,25 @@ from dataclasses import dataclass
 from typing import Dict, List, Sequence
 
 import numpy as np
+from pydrake.geometry import (
+    AddCompliantHydroelasticProperties,
+    AddContactMaterial,
+    AddRigidHydroelasticProperties,
+    Box,
+    CollisionFilterDeclaration,
+    ProximityProperties,
+    Sphere,
+)
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import CoulombFriction
+from pydrake.multibody.tree import (
+    FixedOffsetFrame,
+    PdControllerGains,
+    RevoluteJoint,
+    RotationalInertia,
+    SpatialInertia,
+    WeldJoint,
+)
 
 from plant import allegro_figures as fig
 
@@ -156,10 +175,6 @@ def hand_sdf(contact: HandContact | None = None) -> str:
 
 
 def _proximity_properties(contact: HandContact):
-    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
-                                  AddRigidHydroelasticProperties, ProximityProperties)
-    from pydrake.multibody.plant import CoulombFriction
-
     props = ProximityProperties()
     AddContactMaterial(dissipation=contact.hunt_crossley_dissipation,
                        point_stiffness=contact.point_stiffness,
@@ -172,8 +187,6 @@ def _proximity_properties(contact: HandContact):
 
 
 def _drake_shape(link: fig.LinkFigure):
-    from pydrake.geometry import Box, Sphere
-
     return Sphere(link.size[0]) if link.shape == "sphere" else Box(*link.size)
 
 
@@ -187,10 +200,6 @@ def add_hand(plant, X_WRoot=None, contact: HandContact | None = None, gains: PdG
     With ``scene_graph``, collisions among the wrist-side blocks (palm, knuckles, thumb
     base), which touch by construction, are filtered. Call before ``plant.Finalize()``.
     """
-    from pydrake.geometry import CollisionFilterDeclaration
-    from pydrake.math import RigidTransform, RollPitchYaw
-    from pydrake.multibody.tree import (FixedOffsetFrame, PdControllerGains, RevoluteJoint,
-                                        RotationalInertia, SpatialInertia, WeldJoint)
 
     contact = contact or HandContact()
     gains = gains or PdGains()

@@ -25,11 +25,19 @@ from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
-from plant.hardware_station import HardwareConfig
+from plant import ports
+from plant.hardware_station import HardwareConfig, build_hardware_station
 from plant.joint_order import joint_order
-from plant.lcm_systems import (AllegroCommandDecoder, AllegroStatus, AllegroStatusEncoder, GatedLcmPublisher,
-                               SkinFrameEncoder, TolerantCommand)
+from plant.lcm_systems import (
+    AllegroCommandDecoder,
+    AllegroStatus,
+    AllegroStatusEncoder,
+    GatedLcmPublisher,
+    SkinFrameEncoder,
+    TolerantCommand,
+)
 from plant.lcm_tactile import lcmt_skin_frame
+from plant.station import StationConfig, build_sim_station
 
 FAULT_KINDS = ("drop_status", "drop_tactile", "freeze_tactile", "wrong_fingerprint")
 
@@ -106,11 +114,11 @@ def add_hardware_emulator(builder: DiagramBuilder, station, config: HardwareConf
         "command_subscriber", LcmSubscriberSystem.Make(config.command_channel, TolerantCommand, lcm))
     command = builder.AddNamedSystem("command_decoder", AllegroCommandDecoder(order))
     builder.Connect(command_sub.get_output_port(), command.get_input_port())
-    builder.Connect(command.GetOutputPort("position_command"), sim.GetInputPort("hand.position_command"))
+    builder.Connect(command.GetOutputPort("position_command"), sim.GetInputPort(ports.HAND_POSITION_COMMAND))
 
     status = builder.AddNamedSystem("status_encoder", AllegroStatusEncoder(order))
-    builder.Connect(sim.GetOutputPort("hand.state"), status.GetInputPort("state"))
-    builder.Connect(sim.GetOutputPort("hand.position_commanded"), status.GetInputPort("position_commanded"))
+    builder.Connect(sim.GetOutputPort(ports.HAND_STATE), status.GetInputPort("state"))
+    builder.Connect(sim.GetOutputPort(ports.HAND_POSITION_COMMANDED), status.GetInputPort("position_commanded"))
     status_pub = builder.AddNamedSystem("status_publisher", GatedLcmPublisher(
         config.status_channel, lcm, config.status_period, 0.0, AllegroStatus))
     builder.Connect(status.get_output_port(), status_pub.GetInputPort("message"))
@@ -118,7 +126,7 @@ def add_hardware_emulator(builder: DiagramBuilder, station, config: HardwareConf
 
     skin = builder.AddNamedSystem("skin_encoder", SkinFrameEncoder(
         layout.name, layout.fingerprint, layout.num_taxels, config.tactile_period))
-    builder.Connect(sim.GetOutputPort("hand.tactile"), skin.GetInputPort("tactile"))
+    builder.Connect(sim.GetOutputPort(ports.HAND_TACTILE), skin.GetInputPort("tactile"))
     builder.Connect(faults.GetOutputPort("tactile_freeze"), skin.GetInputPort("freeze"))
     builder.Connect(faults.GetOutputPort("tactile_corrupt"), skin.GetInputPort("corrupt_fingerprint"))
     tactile_pub = builder.AddNamedSystem("tactile_publisher", GatedLcmPublisher(
@@ -139,14 +147,12 @@ def build_hardware_emulator(station=None, config: HardwareConfig | None = None, 
     last command received)."""
     config = config or HardwareConfig()
     if station is None:
-        from plant.station import StationConfig, build_sim_station
-
         station = build_sim_station(station_config or StationConfig())
     lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
     builder = DiagramBuilder()
     systems = add_hardware_emulator(builder, station, config, lcm, emulator)
     sim = systems["station"]
-    for name in ("hand.state", "hand.tactile", "hand.position_commanded"):
+    for name in (ports.HAND_STATE, ports.HAND_TACTILE, ports.HAND_POSITION_COMMANDED):
         builder.ExportOutput(sim.GetOutputPort(name), name)
     builder.ExportOutput(systems["command"].GetOutputPort("stamp"), "emulator.command_stamp")
     diagram = builder.Build()
@@ -176,17 +182,16 @@ def build_loopback(command_source, config: HardwareConfig | None = None, station
     """``command_source``: a System whose output port 0 gives ``hand.position_command``.
     ``extra(builder, hardware_system, emulator_system)``, if given, may add more systems (logs)
     before the build; its result is kept as ``Loopback.extra``."""
-    from plant.hardware_station import build_hardware_station
 
     config = config or HardwareConfig()
     lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
     emu = build_hardware_emulator(station, config, lcm, emulator, station_config)
-    hardware = build_hardware_station(config, emu.station.layout, lcm)
+    hardware = build_hardware_station(config, lcm=lcm, layout=emu.station.layout)
     builder = DiagramBuilder()
     emu_sys = builder.AddNamedSystem("emulator", emu.diagram)
     hw_sys = builder.AddNamedSystem("hardware_station", hardware.diagram)
     source = builder.AddNamedSystem("command_source", command_source)
-    builder.Connect(source.get_output_port(0), hw_sys.GetInputPort("hand.position_command"))
+    builder.Connect(source.get_output_port(0), hw_sys.GetInputPort(ports.HAND_POSITION_COMMAND))
     added = extra(builder, hw_sys, emu_sys) if extra is not None else None
     diagram = builder.Build()
     diagram.set_name("hardware_loopback")

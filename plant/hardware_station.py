@@ -31,22 +31,37 @@ LCM is polled once per simulator step: a message waits at most until the next ev
 """
 
 
+import gc
 import time
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
 from pydrake.lcm import DrakeLcm
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import MatrixGain
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
+from plant import ports
+from plant.allegro_figures import NUM_JOINTS
 from plant.hand_model import HandIndexing, add_hand
 from plant.joint_order import JointOrder, joint_order
-from plant.lcm_systems import (AllegroCommand, AllegroCommandEncoder, AllegroStatusDecoder,
-                               GatedLcmPublisher, SkinFrameDecoder, TolerantSkinFrame,
-                               TolerantStatus, declare_pacing_event)
+from plant.lcm_systems import (
+    AllegroCommand,
+    AllegroCommandEncoder,
+    AllegroStatusDecoder,
+    GatedLcmPublisher,
+    SkinFrameDecoder,
+    TolerantSkinFrame,
+    TolerantStatus,
+    declare_pacing_event,
+)
+from plant.skin_layout import load_layout
+from plant.station import hand_root_pose
 from plant.watchdog import HardwareWatchdog, SafeHold, StreamLimits
 
 
@@ -162,8 +177,6 @@ def _permutation(indices, size: int) -> np.ndarray:
 
 
 def _kinematics_plant(config: HardwareConfig, scene_graph=None):
-    from plant.station import hand_root_pose
-
     plant = MultibodyPlant(0.0)
     if scene_graph is not None:
         plant.RegisterAsSourceForSceneGraph(scene_graph)
@@ -174,12 +187,9 @@ def _kinematics_plant(config: HardwareConfig, scene_graph=None):
 
 
 def _add_meshcat(builder, plant, indexing, scene_graph, q_source, meshcat):
-    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-    from pydrake.systems.rendering import MultibodyPositionToGeometryPose
-
     to_plant = builder.AddNamedSystem(
         "measured_q_to_plant", MatrixGain(_permutation(indexing.q_index, plant.num_positions()).T
-                                          @ _permutation(np.arange(16), 32)))
+                                          @ _permutation(np.arange(NUM_JOINTS), ports.STATE_SIZE)))
     builder.Connect(q_source, to_plant.get_input_port())
     to_pose = builder.AddNamedSystem("measured_hand_pose", MultibodyPositionToGeometryPose(plant))
     builder.Connect(to_plant.get_output_port(), to_pose.get_input_port())
@@ -200,12 +210,10 @@ def add_hardware_station(builder: DiagramBuilder, config: HardwareConfig, layout
     builder.AddNamedSystem("hardware_lcm", LcmInterfaceSystem(lcm))
     scene_graph = None
     if meshcat is not None:
-        from pydrake.geometry import SceneGraph
-
         scene_graph = builder.AddNamedSystem("hardware_scene_graph", SceneGraph())
     plant, model = _kinematics_plant(config, scene_graph)
     indexing = HandIndexing(plant, model)
-    q0 = np.clip(np.zeros(16), indexing.lower, indexing.upper)
+    q0 = np.clip(np.zeros(NUM_JOINTS), indexing.lower, indexing.upper)
 
     status_sub = builder.AddNamedSystem(
         "status_subscriber", LcmSubscriberSystem.Make(config.status_channel, TolerantStatus, lcm))
@@ -244,26 +252,24 @@ def add_hardware_station(builder: DiagramBuilder, config: HardwareConfig, layout
     return HardwareStation(None, plant, indexing, order, layout, config, lcm, systems)
 
 
-def build_hardware_station(config: Optional[HardwareConfig] = None, layout=None, lcm=None,
-                           meshcat=None) -> HardwareStation:
+def build_hardware_station(config: Optional[HardwareConfig] = None, meshcat=None, *, lcm=None,
+                           layout=None) -> HardwareStation:
     """The hardware station as a Diagram with the ports in the module docstring.
 
     ``layout``: a SkinLayout or its name; None: ``config.skin_layout`` or ``paper-384``."""
     config = config or HardwareConfig()
     if layout is None or isinstance(layout, str):
-        from plant.skin_layout import load_layout
-
         layout = load_layout(layout or config.skin_layout or "paper-384")
     builder = DiagramBuilder()
     station = add_hardware_station(builder, config, layout, lcm, meshcat)
     s = station.systems
-    builder.ExportInput(s["hold"].GetInputPort("position_command"), "hand.position_command")
-    builder.ExportOutput(s["status"].GetOutputPort("state"), "hand.state")
-    builder.ExportOutput(s["tactile"].GetOutputPort("tactile"), "hand.tactile")
-    builder.ExportOutput(s["hold"].GetOutputPort("position_commanded"), "hand.position_commanded")
-    builder.ExportOutput(s["watchdog"].GetOutputPort("fault"), "hardware.fault")
+    builder.ExportInput(s["hold"].GetInputPort("position_command"), ports.HAND_POSITION_COMMAND)
+    builder.ExportOutput(s["status"].GetOutputPort("state"), ports.HAND_STATE)
+    builder.ExportOutput(s["tactile"].GetOutputPort("tactile"), ports.HAND_TACTILE)
+    builder.ExportOutput(s["hold"].GetOutputPort("position_commanded"), ports.HAND_POSITION_COMMANDED)
+    builder.ExportOutput(s["watchdog"].GetOutputPort("fault"), ports.HARDWARE_FAULT)
     builder.ExportOutput(s["status"].GetOutputPort("position_commanded_measured"),
-                         "hardware.driver_commanded")
+                         ports.HARDWARE_DRIVER_COMMANDED)
     station.diagram = builder.Build()
     station.diagram.set_name("hardware_station")
     return station
@@ -286,9 +292,6 @@ def make_realtime_simulator(diagram, realtime_rate: float = 1.0, freeze_gc: bool
     ``freeze_gc``: ``gc.freeze()`` the objects that exist now (the diagram), so the collector's
     passes during the loop stay short (generation-1 passes over the unfrozen heap took 2-4 ms
     here, longer than a tick's budget)."""
-    import gc
-
-    from pydrake.systems.analysis import Simulator
 
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(realtime_rate)

@@ -11,15 +11,17 @@ Joint vectors on the project side are in project order; messages are in the driv
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from drake import lcmt_allegro_command, lcmt_allegro_status
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
+from plant.allegro_figures import NUM_JOINTS
 from plant.joint_order import JointOrder
 from plant.lcm_tactile import fast_copy, lcmt_skin_frame, make_skin_frame, tolerant
 
-NUM_JOINTS = 16
 STAMP_SIZE = 3
 TolerantStatus = tolerant(lcmt_allegro_status)
 TolerantCommand = tolerant(lcmt_allegro_command)
@@ -216,7 +218,6 @@ def declare_pacing_event(system: LeafSystem, period: float, offset: float,
     previous step's updates, up to a whole gap early (measured: 5.8 ms early with an update
     4 ms before). An update event just before t starts a step there, so the publish at t
     happens about ``lead`` early, whatever else the diagram does."""
-    from pydrake.systems.framework import EventStatus
 
     start = offset - lead if offset >= lead else offset + period - lead
     system.DeclarePeriodicUnrestrictedUpdateEvent(period, start, lambda c, s: EventStatus.DidNothing())
@@ -250,6 +251,4 @@ class GatedLcmPublisher(LeafSystem):
         self._lcm.Publish(self._channel, msg.encode(), context.get_time())
         self.num_published += 1
         if self.publish_wall_times is not None:
-            import time
-
             self.publish_wall_times.append(time.perf_counter())

@@ -20,8 +20,16 @@ from pathlib import Path
 from typing import Optional, Tuple
 
 import numpy as np
-from pydrake.geometry import (Meshcat, MeshcatParams, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
-                              Role, SurfaceTriangle, TriangleSurfaceMesh)
+from pydrake.geometry import (
+    Meshcat,
+    MeshcatParams,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    Rgba,
+    Role,
+    SurfaceTriangle,
+    TriangleSurfaceMesh,
+)
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 

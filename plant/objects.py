@@ -19,15 +19,27 @@ Shapes: ``cylinder`` (radius, length; lies across the hand, axis along world y),
 [a, b, c] along world x, y, z when placed).
 """
 
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
 import numpy as np
+from pydrake.geometry import (
+    AddCompliantHydroelasticProperties,
+    AddContactMaterial,
+    Box,
+    CalcVolume,
+    Cylinder,
+    Ellipsoid,
+    ProximityProperties,
+    Sphere,
+)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import CoulombFriction
+from pydrake.multibody.tree import CalcSpatialInertia
 
-from plant.config import ConfigError, as_number, read_yaml
+from plant.config import ConfigError, check_name, check_range, load_typed
 from plant.labels import LABEL_NAMES, LABEL_PAIRS, label_class, labels_from_names  # noqa: F401 (re-exported)
 
 CATALOG_PATH = Path(__file__).resolve().parent / "data" / "objects.yaml"
@@ -83,62 +95,104 @@ class ObjectSpec:
                 "mass": self.mass, "friction": self.friction}
 
 
-def _positive(value, source, key) -> float:
-    number = as_number(value)
-    if number is None or not np.isfinite(number) or number <= 0:
-        raise ConfigError(source, key, f"expected a positive number, got {value!r}")
-    return number
+# Physical ranges a catalog entry is checked against: (low, high, unit); low is exclusive.
+RANGES = {
+    "mass": (0.0, 5.0, "kg"),
+    "friction": (0.0, 3.0, ""),
+    "hydroelastic_modulus": (1e3, 1e10, "Pa"),
+    "point_stiffness": (10.0, 1e7, "N/m"),
+    "dissipation": (0.0, 100.0, "s/m"),
+    "dims": (0.002, 0.3, "m"),
+}
 
 
-_OBJECT_KEYS = ("set", "labels", "shape", "mass", "friction", "hydroelastic_modulus", "point_stiffness",
-                "dissipation", "colour", "description")
+@dataclass
+class ShapeEntry:
+    """A catalog shape as written: ``type`` and the dimensions its type takes (:data:`SHAPES`)."""
+
+    type: str = ""
+    radius: Optional[float] = None
+    length: Optional[float] = None
+    size: List[float] = field(default_factory=list)
+    semi_axes: List[float] = field(default_factory=list)
 
 
-def _parse_object(name: str, entry, source: str) -> ObjectSpec:
-    key = f"objects.{name}"
-    if not isinstance(entry, dict):
-        raise ConfigError(source, key, f"expected a mapping, got {entry!r}")
-    for k in entry:
-        if k not in _OBJECT_KEYS:
-            raise ConfigError(source, f"{key}.{k}", f"unknown key; known keys: {', '.join(_OBJECT_KEYS)}")
-    for k in ("labels", "shape", "mass", "friction", "hydroelastic_modulus", "point_stiffness"):
-        if k not in entry:
-            raise ConfigError(source, f"{key}.{k}", "missing")
-    obj_set = entry.get("set", "other")
-    if obj_set not in SETS:
-        raise ConfigError(source, f"{key}.set", f"expected one of {', '.join(SETS)}, got {obj_set!r}")
-    if not isinstance(entry["labels"], list):
-        raise ConfigError(source, f"{key}.labels", f"expected a list of label names, got {entry['labels']!r}")
-    labels = labels_from_names(entry["labels"], source, f"{key}.labels")
-    shape = entry["shape"]
-    if not isinstance(shape, dict) or shape.get("type") not in SHAPES:
-        raise ConfigError(source, f"{key}.shape", f"expected a mapping with type one of {', '.join(SHAPES)}, got {shape!r}")
-    kind = shape["type"]
-    for k in shape:
-        if k != "type" and k not in SHAPES[kind]:
-            raise ConfigError(source, f"{key}.shape.{k}", f"unknown key for a {kind}; known: {', '.join(SHAPES[kind])}")
+@dataclass
+class ObjectEntry:
+    """One catalog object as written in YAML (the module docstring); checked by :func:`_spec_of`."""
+
+    labels: List[str] = field(default_factory=list)
+    shape: Optional[ShapeEntry] = None
+    mass: Optional[float] = None
+    friction: Optional[float] = None
+    hydroelastic_modulus: Optional[float] = None
+    point_stiffness: Optional[float] = None
+    set: str = "other"
+    dissipation: float = 5.0
+    colour: List[float] = field(default_factory=lambda: [0.9, 0.6, 0.2, 1.0])
+    description: str = ""
+
+
+@dataclass
+class CatalogFile:
+    objects: Dict[str, ObjectEntry] = field(default_factory=dict)
+
+
+def _number(entry, name: str, source: str, key: str) -> float:
+    value = getattr(entry, name)
+    if value is None:
+        raise ConfigError(source, f"{key}.{name}", "missing")
+    low, high, unit = RANGES[name]
+    if not value > 0:
+        raise ConfigError(source, f"{key}.{name}", f"expected a positive number, got {value:g}")
+    return check_range(value, low, high, source, f"{key}.{name}", unit, low_open=True)
+
+
+def _dims(shape: Optional[ShapeEntry], source: str, key: str) -> tuple:
+    if shape is None or shape.type not in SHAPES:
+        raise ConfigError(source, f"{key}.shape", f"expected a mapping with type one of {', '.join(SHAPES)}, "
+                                                  f"got {shape!r}")
+    allowed = SHAPES[shape.type]
     dims: List[float] = []
-    for k in SHAPES[kind]:
-        if k not in shape:
-            raise ConfigError(source, f"{key}.shape.{k}", "missing")
-        value = shape[k]
-        if isinstance(value, list):
-            if len(value) != 3:
-                raise ConfigError(source, f"{key}.shape.{k}", f"expected 3 numbers, got {value!r}")
-            dims += [_positive(v, source, f"{key}.shape.{k}") for v in value]
-        else:
-            dims.append(_positive(value, source, f"{key}.shape.{k}"))
-    friction = _positive(entry["friction"], source, f"{key}.friction")
-    colour = entry.get("colour", [0.9, 0.6, 0.2, 1.0])
-    if not (isinstance(colour, list) and len(colour) == 4):
-        raise ConfigError(source, f"{key}.colour", f"expected [r, g, b, a], got {colour!r}")
+    for name in ("radius", "length", "size", "semi_axes"):
+        value = getattr(shape, name)
+        given = value is not None and value != []
+        if given and name not in allowed:
+            raise ConfigError(source, f"{key}.shape.{name}",
+                              f"unknown key for a {shape.type}; known: {', '.join(allowed)}")
+        if name not in allowed:
+            continue
+        if not given:
+            raise ConfigError(source, f"{key}.shape.{name}", "missing")
+        values = value if isinstance(value, list) else [value]
+        if isinstance(value, list) and len(value) != 3:
+            raise ConfigError(source, f"{key}.shape.{name}", f"expected 3 numbers, got {value!r}")
+        low, high, unit = RANGES["dims"]
+        dims += [check_range(v, low, high, source, f"{key}.shape.{name}", unit) for v in values]
+    return tuple(dims)
+
+
+def _spec_of(name: str, entry: ObjectEntry, source: str) -> ObjectSpec:
+    """The checked :class:`ObjectSpec` of catalog entry ``name``."""
+    key = f"objects.{name}"
+    check_name(name, source, key)
+    if entry.set not in SETS:
+        raise ConfigError(source, f"{key}.set", f"expected one of {', '.join(SETS)}, got {entry.set!r}")
+    if not entry.labels:
+        raise ConfigError(source, f"{key}.labels", "missing")
+    labels = labels_from_names(entry.labels, source, f"{key}.labels")
+    dims = _dims(entry.shape, source, key)
+    if len(entry.colour) != 4:
+        raise ConfigError(source, f"{key}.colour", f"expected [r, g, b, a], got {entry.colour!r}")
+    colour = tuple(check_range(c, 0.0, 1.0, source, f"{key}.colour") for c in entry.colour)
+    low, high, unit = RANGES["dissipation"]
     return ObjectSpec(
-        name=name, set=obj_set, labels=labels, shape=kind, dims=tuple(dims),
-        mass=_positive(entry["mass"], source, f"{key}.mass"), friction=friction,
-        hydroelastic_modulus=_positive(entry["hydroelastic_modulus"], source, f"{key}.hydroelastic_modulus"),
-        point_stiffness=_positive(entry["point_stiffness"], source, f"{key}.point_stiffness"),
-        dissipation=_positive(entry.get("dissipation", 5.0), source, f"{key}.dissipation"),
-        colour=tuple(float(c) for c in colour), description=str(entry.get("description", "")))
+        name=name, set=entry.set, labels=labels, shape=entry.shape.type, dims=dims,
+        mass=_number(entry, "mass", source, key), friction=_number(entry, "friction", source, key),
+        hydroelastic_modulus=_number(entry, "hydroelastic_modulus", source, key),
+        point_stiffness=_number(entry, "point_stiffness", source, key),
+        dissipation=check_range(entry.dissipation, low, high, source, f"{key}.dissipation", unit),
+        colour=colour, description=entry.description)
 
 
 @dataclass
@@ -164,24 +218,20 @@ class Catalog:
 
 
 def load_catalog(path: Optional[Path | str] = None) -> Catalog:
+    """The catalog in ``path`` (the built-in one when None), every entry checked; errors name the
+    file, the key and the value."""
     path = Path(path) if path else CATALOG_PATH
-    doc = read_yaml(path)
-    source = str(path)
-    if not isinstance(doc, dict) or not isinstance(doc.get("objects"), dict):
-        raise ConfigError(source, "objects", "expected a mapping 'objects: {name: {...}}'")
-    for k in doc:
-        if k != "objects":
-            raise ConfigError(source, str(k), "unknown key; known keys: objects")
-    objects = {str(n): _parse_object(str(n), e, source) for n, e in doc["objects"].items()}
-    return Catalog(objects=objects, source=source)
+    doc = load_typed(path, CatalogFile)
+    if not doc.objects:
+        raise ConfigError(str(path), "objects", "expected a mapping 'objects: {name: {...}}'")
+    objects = {str(n): _spec_of(str(n), e, str(path)) for n, e in doc.objects.items()}
+    return Catalog(objects=objects, source=str(path))
 
 
 # ----------------------------------------------------------------------------- Drake
 
 
 def drake_shape(spec: ObjectSpec):
-    from pydrake.geometry import Box, Cylinder, Ellipsoid, Sphere
-
     d = spec.dims
     if spec.shape == "cylinder":
         return Cylinder(d[0], d[1])
@@ -194,7 +244,6 @@ def drake_shape(spec: ObjectSpec):
 
 def shape_rotation(spec: ObjectSpec):
     """Rotation from the shape's own frame to its placed orientation (cylinder axis along y)."""
-    from pydrake.math import RotationMatrix
 
     if spec.shape == "cylinder":
         return RotationMatrix.MakeXRotation(np.pi / 2)
@@ -207,10 +256,6 @@ def add_object(plant, spec: ObjectSpec, resolution_hint: float = 0.01):
     Geometry is registered on the body in its placed orientation, so the body frame is the
     placed frame (x along the hand, y across, z up when resting). Returns (model, body).
     """
-    from pydrake.geometry import AddCompliantHydroelasticProperties, AddContactMaterial, CalcVolume, ProximityProperties
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import CoulombFriction
-    from pydrake.multibody.tree import CalcSpatialInertia
 
     model = plant.AddModelInstance("object")
     shape = drake_shape(spec)

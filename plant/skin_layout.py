@@ -16,8 +16,6 @@ Built-in layouts (regenerate the YAML with ``python -m plant.skin_layout``):
   corner cells cut), the same 11 phalanx patches, 3 palm patches x 24 (4 x 6).
 """
 
-from __future__ import annotations
-
 import hashlib
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -28,7 +26,8 @@ import numpy as np
 import yaml
 
 from plant import allegro_figures as fig
-from plant.config import ConfigError, read_yaml
+from plant.config import ConfigError, parse_typed
+from plant.hand_geometry import signed_distances_on_hand
 
 LAYOUT_DIR = Path(__file__).resolve().parent / "data" / "layouts"
 SEGMENTS = ("DP", "MP", "PP2", "PP1", "palm")
@@ -134,8 +133,7 @@ def available_layouts() -> List[str]:
 
 
 def _vector(value, source: str, key: str) -> np.ndarray:
-    if (not isinstance(value, list) or len(value) != 3
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+    if len(value) != 3:
         raise ConfigError(source, key, f"expected a list of 3 numbers, got {value!r}")
     out = np.array(value, dtype=float)
     if not np.all(np.isfinite(out)):
@@ -143,66 +141,67 @@ def _vector(value, source: str, key: str) -> np.ndarray:
     return out
 
 
-_TAXEL_KEYS = ("id", "body", "position", "normal", "tangent", "patch", "finger", "segment")
 _BODIES = tuple(link.name for link in fig.LINKS)
 
 
-def parse_layout(doc, source: str) -> SkinLayout:
-    """Build a layout from a parsed YAML document, validating every field."""
-    if not isinstance(doc, dict):
-        raise ConfigError(source, "", f"expected a mapping with 'name' and 'taxels', got {doc!r}")
-    for key in doc:
-        if key not in ("name", "description", "taxels"):
-            raise ConfigError(source, str(key), "unknown key; known keys: name, description, taxels")
-    name = doc.get("name")
-    if not isinstance(name, str) or not name:
-        raise ConfigError(source, "name", f"expected a non-empty string, got {name!r}")
-    items = doc.get("taxels")
-    if not isinstance(items, list) or not items:
-        raise ConfigError(source, "taxels", f"expected a non-empty list, got {items!r}")
-    taxels = []
-    for i, item in enumerate(items):
-        key = f"taxels[{i}]"
-        if not isinstance(item, dict):
-            raise ConfigError(source, key, f"expected a mapping, got {item!r}")
-        for k in item:
-            if k not in _TAXEL_KEYS:
-                raise ConfigError(source, f"{key}.{k}", f"unknown key; known keys: {', '.join(_TAXEL_KEYS)}")
-        for k in _TAXEL_KEYS:
-            if k not in item and k != "tangent":
-                raise ConfigError(source, f"{key}.{k}", "missing")
-        if item["id"] != i:
-            raise ConfigError(source, f"{key}.id", f"ids must run 0..N-1 in order; expected {i}, got {item['id']!r}")
-        if item["body"] not in _BODIES:
-            raise ConfigError(source, f"{key}.body", f"unknown body {item['body']!r}; known: {', '.join(_BODIES)}")
-        if item["finger"] not in FINGER_NAMES:
-            raise ConfigError(source, f"{key}.finger",
-                              f"unknown finger {item['finger']!r}; known: {', '.join(FINGER_NAMES)}")
-        if fig.finger_of_link(item["body"]) != item["finger"]:
-            raise ConfigError(source, f"{key}.finger",
-                              f"{item['finger']!r} does not own body {item['body']!r}")
-        if item["segment"] not in SEGMENTS:
-            raise ConfigError(source, f"{key}.segment",
-                              f"unknown segment {item['segment']!r}; known: {', '.join(SEGMENTS)}")
-        if not isinstance(item["patch"], str):
-            raise ConfigError(source, f"{key}.patch", f"expected a string, got {item['patch']!r}")
-        position = _vector(item["position"], source, f"{key}.position")
-        normal = _vector(item["normal"], source, f"{key}.normal")
-        if abs(np.linalg.norm(normal) - 1.0) > 1e-3:
-            raise ConfigError(source, f"{key}.normal", f"expected a unit vector, got {item['normal']!r}")
-        normal = normal / np.linalg.norm(normal)
-        if "tangent" in item:
-            tangent = _vector(item["tangent"], source, f"{key}.tangent")
-        else:
-            tangent = _default_tangent(normal)
-        tangent = tangent - normal * (tangent @ normal)
-        if np.linalg.norm(tangent) < 1e-6:
-            raise ConfigError(source, f"{key}.tangent", f"parallel to the normal: {item.get('tangent')!r}")
-        tangent /= np.linalg.norm(tangent)
-        taxels.append(Taxel(i, item["body"], tuple(position), tuple(normal), tuple(tangent),
-                            item["patch"], item["finger"], item["segment"]))
-    return SkinLayout(name=name, taxels=taxels, description=str(doc.get("description", "")),
-                      source=source)
+@dataclass
+class TaxelEntry:
+    """One taxel as written in a layout YAML (the module docstring); ``tangent`` may be left out."""
+
+    id: int = -1
+    body: str = ""
+    position: List[float] = field(default_factory=list)
+    normal: List[float] = field(default_factory=list)
+    tangent: List[float] = field(default_factory=list)
+    patch: str = ""
+    finger: str = ""
+    segment: str = ""
+
+
+@dataclass
+class LayoutFile:
+    name: str = ""
+    description: str = ""
+    taxels: List[TaxelEntry] = field(default_factory=list)
+
+
+def _taxel_of(i: int, item: TaxelEntry, source: str) -> Taxel:
+    """The checked taxel ``i`` of a layout file."""
+    key = f"taxels[{i}]"
+    if item.id != i:
+        raise ConfigError(source, f"{key}.id", f"ids must run 0..N-1 in order; expected {i}, got {item.id!r}")
+    if item.body not in _BODIES:
+        raise ConfigError(source, f"{key}.body", f"unknown body {item.body!r}; known: {', '.join(_BODIES)}")
+    if item.finger not in FINGER_NAMES:
+        raise ConfigError(source, f"{key}.finger", f"unknown finger {item.finger!r}; known: {', '.join(FINGER_NAMES)}")
+    if fig.finger_of_link(item.body) != item.finger:
+        raise ConfigError(source, f"{key}.finger", f"{item.finger!r} does not own body {item.body!r}")
+    if item.segment not in SEGMENTS:
+        raise ConfigError(source, f"{key}.segment", f"unknown segment {item.segment!r}; known: {', '.join(SEGMENTS)}")
+    if not item.patch:
+        raise ConfigError(source, f"{key}.patch", "missing")
+    position = _vector(item.position, source, f"{key}.position")
+    normal = _vector(item.normal, source, f"{key}.normal")
+    if abs(np.linalg.norm(normal) - 1.0) > 1e-3:
+        raise ConfigError(source, f"{key}.normal", f"expected a unit vector, got {item.normal!r}")
+    normal = normal / np.linalg.norm(normal)
+    tangent = _vector(item.tangent, source, f"{key}.tangent") if item.tangent else _default_tangent(normal)
+    tangent = tangent - normal * (tangent @ normal)
+    if np.linalg.norm(tangent) < 1e-6:
+        raise ConfigError(source, f"{key}.tangent", f"parallel to the normal: {item.tangent!r}")
+    tangent /= np.linalg.norm(tangent)
+    return Taxel(i, item.body, tuple(position), tuple(normal), tuple(tangent), item.patch, item.finger, item.segment)
+
+
+def parse_layout(text: str, source: str) -> SkinLayout:
+    """Build a layout from layout YAML ``text`` (:class:`LayoutFile`), validating every field."""
+    doc = parse_typed(text, LayoutFile, source)
+    if not doc.name:
+        raise ConfigError(source, "name", f"expected a non-empty string, got {doc.name!r}")
+    if not doc.taxels:
+        raise ConfigError(source, "taxels", f"expected a non-empty list, got {doc.taxels!r}")
+    taxels = [_taxel_of(i, item, source) for i, item in enumerate(doc.taxels)]
+    return SkinLayout(name=doc.name, taxels=taxels, description=doc.description, source=source)
 
 
 def load_layout(name_or_path: str | Path, check_surface: bool = True) -> SkinLayout:
@@ -224,7 +223,7 @@ def load_layout(name_or_path: str | Path, check_surface: bool = True) -> SkinLay
 
 @lru_cache(maxsize=16)
 def _load_cached(path: str, mtime: float, check_surface: bool) -> SkinLayout:
-    layout = parse_layout(read_yaml(path), path)
+    layout = parse_layout(Path(path).read_text(), path)
     if check_surface:
         check_on_hand(layout)
     return layout
@@ -237,7 +236,6 @@ def check_on_hand(layout: SkinLayout, tolerance: float = 5e-4) -> None:
     body's collision surface, with the surface's outward gradient within 25 degrees of the
     taxel normal, and must not be buried inside another body's geometry.
     """
-    from plant.hand_geometry import signed_distances_on_hand
 
     own, grad, other, other_name = signed_distances_on_hand(layout)
     for k, t in enumerate(layout.taxels):
@@ -352,9 +350,9 @@ def generate_builtin(name: str) -> SkinLayout:
     generator, description = BUILTIN_GENERATORS[name]
     items = generator()
     doc = {"name": name, "description": description,
-           "taxels": [{"id": i, **{k: (list(v) if isinstance(v, tuple) else v) for k, v in item.items()}}
-                      for i, item in enumerate(items)]}
-    return parse_layout(doc, f"<generated {name}>")
+           "taxels": [{"id": i, **{k: ([float(x) for x in v] if isinstance(v, (tuple, list, np.ndarray)) else v)
+                                   for k, v in item.items()}} for i, item in enumerate(items)]}
+    return parse_layout(yaml.safe_dump(doc, sort_keys=False), f"<generated {name}>")
 
 
 def write_builtins(directory: Path = LAYOUT_DIR) -> List[Path]:

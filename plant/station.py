@@ -26,15 +26,17 @@ from dataclasses import dataclass, field
 from typing import List, Optional
 
 import numpy as np
-from pydrake.geometry import (AddContactMaterial, AddRigidHydroelasticProperties, Box,
-                              ProximityProperties, QueryObject)
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import AddContactMaterial, AddRigidHydroelasticProperties, Box, ProximityProperties, QueryObject
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import MatrixGain
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
+from plant import ports
+from plant.allegro_figures import NUM_JOINTS
 from plant.hand_model import HandContact, HandIndexing, PdGains, add_hand
+from plant.meshcat_skin import add_meshcat
 from plant.objects import ObjectSpec, add_object, load_catalog
 from plant.skin_layout import load_layout
 from plant.tactile_skin import SkinConfig, TactileSkin
@@ -74,11 +76,11 @@ class CommandSanitizer(LeafSystem):
         super().__init__()
         self._lower, self._upper = np.asarray(lower), np.asarray(upper)
         self._order = np.asarray(actuator_order)
-        self._command = self.DeclareVectorInputPort("position_command", 16)
+        self._command = self.DeclareVectorInputPort("position_command", NUM_JOINTS)
         self._last = self.DeclareDiscreteState(np.clip(np.asarray(q_hold, float), self._lower, self._upper))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._remember)
         self.DeclareVectorOutputPort("desired_state", 32, self._desired)
-        self.DeclareVectorOutputPort("position_commanded", 16, self._commanded)
+        self.DeclareVectorOutputPort("position_commanded", NUM_JOINTS, self._commanded)
 
     def sanitized(self, context) -> np.ndarray:
         last = context.get_discrete_state(self._last).value()
@@ -186,7 +188,7 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
     plant.Finalize()
     plant.set_name("plant")
     indexing = HandIndexing(plant, hand)
-    q0 = np.clip(np.zeros(16), indexing.lower, indexing.upper)
+    q0 = np.clip(np.zeros(NUM_JOINTS), indexing.lower, indexing.upper)
     sanitizer = builder.AddNamedSystem(
         "command_sanitizer",
         CommandSanitizer(indexing.lower, indexing.upper, indexing.actuator_order, q0, config.time_step))
@@ -195,7 +197,7 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
                          indexing, config)
     x_index = np.concatenate([indexing.q_index, plant.num_positions(hand) + indexing.v_index
                               - indexing.v_index.min()]) - indexing.q_index.min()
-    state_map = builder.AddNamedSystem("hand_state_map", MatrixGain(_permutation(x_index, 32)))
+    state_map = builder.AddNamedSystem("hand_state_map", MatrixGain(_permutation(x_index, ports.STATE_SIZE)))
     builder.Connect(plant.get_state_output_port(hand), state_map.get_input_port())
     if config.with_skin:
         skin = builder.AddNamedSystem("tactile_skin", TactileSkin(plant, layout, config.skin, hand))
@@ -208,7 +210,7 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
     return station
 
 
-def build_sim_station(config: StationConfig | None = None, meshcat=None,
+def build_sim_station(config: StationConfig | None = None, meshcat=None, *,
                       object_spec: ObjectSpec | None = None) -> SimStation:
     """Build the sim station as a Diagram with the ports in the module docstring."""
     config = config or StationConfig()
@@ -216,25 +218,22 @@ def build_sim_station(config: StationConfig | None = None, meshcat=None,
     station = add_sim_station(builder, config, object_spec)
     s = station.systems
     plant, scene_graph = station.plant, station.scene_graph
-    builder.ExportInput(s["sanitizer"].GetInputPort("position_command"), "hand.position_command")
-    builder.ExportOutput(s["state_map"].get_output_port(), "hand.state")
-    builder.ExportOutput(s["sanitizer"].GetOutputPort("position_commanded"), "hand.position_commanded")
+    builder.ExportInput(s["sanitizer"].GetInputPort("position_command"), ports.HAND_POSITION_COMMAND)
+    builder.ExportOutput(s["state_map"].get_output_port(), ports.HAND_STATE)
+    builder.ExportOutput(s["sanitizer"].GetOutputPort("position_commanded"), ports.HAND_POSITION_COMMANDED)
     if station.skin is not None:
-        builder.ExportOutput(station.skin.GetOutputPort("tactile"), "hand.tactile")
-        builder.ExportOutput(station.skin.GetOutputPort("unsensed_force"), "hand.unsensed_force")
-        builder.ExportOutput(station.skin.GetOutputPort("unsensed_external_force"), "hand.unsensed_external_force")
+        builder.ExportOutput(station.skin.GetOutputPort("tactile"), ports.HAND_TACTILE)
+        builder.ExportOutput(station.skin.GetOutputPort("unsensed_force"), ports.HAND_UNSENSED_FORCE)
+        builder.ExportOutput(station.skin.GetOutputPort("unsensed_external_force"), ports.HAND_UNSENSED_EXTERNAL_FORCE)
     else:
-        from pydrake.systems.primitives import ConstantVectorSource
-
         zeros = builder.AddNamedSystem("no_skin", ConstantVectorSource(np.zeros(station.layout.num_values)))
-        builder.ExportOutput(zeros.get_output_port(), "hand.tactile")
-    builder.ExportOutput(plant.get_state_output_port(station.object_model), "object.state")
-    builder.ExportOutput(s["penetration"].get_output_port(), "object.penetration")
+        builder.ExportOutput(zeros.get_output_port(), ports.HAND_TACTILE)
+    builder.ExportOutput(plant.get_state_output_port(station.object_model), ports.OBJECT_STATE)
+    builder.ExportOutput(s["penetration"].get_output_port(), ports.OBJECT_PENETRATION)
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
     if meshcat is not None:
-        from plant.meshcat_skin import add_meshcat
         add_meshcat(builder, station, meshcat)
     station.diagram = builder.Build()
     station.diagram.set_name("sim_station")

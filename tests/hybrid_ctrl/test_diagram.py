@@ -35,7 +35,7 @@ def sim_station():  # a station diagram goes into one diagram only: a new one pe
 
 @pytest.fixture
 def hardware_station(sim_station):
-    return build_hardware_station(HardwareConfig(lcm_url="memq://"), sim_station.layout, DrakeLcm("memq://"))
+    return build_hardware_station(HardwareConfig(lcm_url="memq://"), lcm=DrakeLcm("memq://"), layout=sim_station.layout)
 
 
 def _controller_diagram(station_diagram, layout, scenario, spec):

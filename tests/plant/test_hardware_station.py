@@ -74,7 +74,7 @@ def test_skin_decoder_checks_fingerprint_and_size():
 
 
 def test_station_ports_and_kinematics_plant():
-    station = build_hardware_station(HardwareConfig(), "paper-384")
+    station = build_hardware_station(HardwareConfig(), layout="paper-384")
     d = station.diagram
     assert d.GetInputPort("hand.position_command").size() == 16
     sizes = {n: d.GetOutputPort(n).size() for n in ("hand.state", "hand.tactile", "hand.position_commanded",
@@ -98,7 +98,7 @@ def test_station_draws_the_measured_hand_in_meshcat():
     from plant.meshcat_skin import start_meshcat
 
     meshcat = start_meshcat()
-    station = build_hardware_station(HardwareConfig(), "paper-384", meshcat=meshcat)
+    station = build_hardware_station(HardwareConfig(), meshcat, layout="paper-384")
     from pydrake.systems.analysis import Simulator
 
     simulator = Simulator(station.diagram)
