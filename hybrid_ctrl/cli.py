@@ -2,9 +2,10 @@
 
     hybrid-ctrl info [--json] [--layout NAME|FILE]
     hybrid-ctrl simulate --object NAME --controller scripted|policy [--checkpoint FILE]
-                         --duration S --out DIR
+                         --duration S --out DIR [--force]
                          [--meshcat] [--scenario FILE] [--catalog FILE] [--trial N]
     hybrid-ctrl demo [--out DIR]
+    hybrid-ctrl <command> --help   for the others (hybrid_ctrl/commands/)
 """
 
 import argparse
@@ -15,8 +16,10 @@ import sys
 from pathlib import Path
 
 import hybrid_ctrl.commands as package
+from hybrid_ctrl.cli_args import add_policy_args, add_scenario_args, integer, scenario_from_args
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.scenario import CONTROLLERS, load_scenario, validate
+from hybrid_ctrl.scenario import CONTROLLERS
+from hybrid_ctrl.summary import claim_output_dir, strict
 from learned_prior.models import describe_models
 from plant.config import ConfigError
 from plant.hand_model import joint_table
@@ -54,7 +57,7 @@ def info(layout_name: str = "paper-384", catalog: str | None = None) -> dict:
 def _cmd_info(args) -> int:
     data = info(args.layout, args.catalog)
     if args.json:
-        print(json.dumps(data, indent=2))
+        print(json.dumps(strict(data), indent=2, allow_nan=False))
         return 0
     skin = data["skin"]
     print(f"hand: 16 joints ({', '.join(j['name'] for j in data['hand']['joints'])})")
@@ -65,76 +68,50 @@ def _cmd_info(args) -> int:
     return 0
 
 
-def add_policy_args(parser) -> None:
-    """``--checkpoint`` and ``--blend`` (the learned policy's; need ``--controller policy``)."""
-    parser.add_argument("--checkpoint", default=None,
-                        help="policy checkpoint (default: the scenario's policy.checkpoint, else the "
-                             "shipped learned_prior/data/gcn-compact.pt); needs --controller policy")
-    parser.add_argument("--blend", type=float, default=None, help="policy blend in (0, 1] (default 1)")
-
-
-def apply_policy_args(scenario, args, source: str) -> None:
-    """Put ``--checkpoint`` / ``--blend`` into ``scenario.policy`` (after ``--controller``)."""
-    for flag, key in (("--checkpoint", "checkpoint"), ("--blend", "blend")):
-        value = getattr(args, key, None)
-        if value is None:
-            continue
-        if scenario.controller != "policy":
-            raise ConfigError(source, flag, f"is for the policy controller, but the controller is "
-                                            f"{scenario.controller!r} (add --controller policy)")
-        setattr(scenario.policy, key, str(value) if key == "checkpoint" else float(value))
-
-
-def _scenario_from_args(args):
-    scenario = load_scenario(args.scenario)
-    source = str(args.scenario or "command line")
-    if getattr(args, "object", None):
-        scenario.station.object = args.object
-    if getattr(args, "catalog", None):
-        scenario.station.catalog = args.catalog
-    if getattr(args, "controller", None):
-        scenario.controller = args.controller
-    apply_policy_args(scenario, args, source)
-    if getattr(args, "duration", None):
-        scenario.duration = args.duration
-    if getattr(args, "meshcat", False):
-        scenario.meshcat = True
-    if getattr(args, "out", None):
-        scenario.output_dir = args.out
-    return validate(scenario, source)
-
-
 def _print_summary(summary: dict, out: Path) -> None:
     keys = ("object", "label_class", "station_type", "success", "palm_distance", "orientation_error_deg", "lift",
             "peak_total_normal_force",
             "final_total_normal_force", "compression_peak_mm", "real_time_factor", "loop_jitter",
             "fault_fraction", "safety_enabled", "safety_fallbacks", "safety_clamped_fraction",
             "safety_max_force_ratio")
-    print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=2))
+    print(json.dumps(strict({k: summary[k] for k in keys if k in summary}), indent=2, allow_nan=False))
     print(f"wrote {out / 'summary.json'}" + (f" and {summary['recording']}" if "recording" in summary else ""))
 
 
-def _run(scenario, trial: int) -> int:
+def verdict(summary: dict) -> str:
+    """One line a person reads first: success, the peak total against the class limit, clamping."""
+    ok = {True: "success", False: "failed"}.get(summary.get("success"), "no success verdict (hardware)")
+    peak, limit = summary["peak_total_normal_force"], summary["safety_total_limit"]
+    clamped = summary.get("safety_clamped_fraction")
+    filtered = (f"the filter clamped {100 * clamped:.0f} % of ticks" if clamped is not None
+                else "safety filter off")
+    return (f"{summary['object']} ({summary['label_class']}), {summary['controller']} controller: {ok}; "
+            f"peak total {peak:.1f} N against the class limit {limit:.1f} N ({peak / limit:.2f}x); {filtered}")
+
+
+def _run(scenario, trial: int, force: bool) -> int:
+    out = Path(scenario.output_dir)
+    claim_output_dir(out, force)
     meshcat = None
     if scenario.meshcat:
         meshcat = start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    out = Path(scenario.output_dir)
     summary = run_episode(scenario, out, trial=trial, meshcat=meshcat)
     _print_summary(summary, out)
+    print(verdict(summary))
     return 0
 
 
 def _cmd_simulate(args) -> int:
-    return _run(_scenario_from_args(args), args.trial)
+    return _run(scenario_from_args(args), args.trial, args.force)
 
 
 def _cmd_demo(args) -> int:
-    scenario = load_scenario(args.scenario)
-    scenario.output_dir = args.out
-    print(f"demo: {scenario.controller} controller, object {scenario.station.object}, "
+    scenario = scenario_from_args(args)
+    filtered = "behind the safety filter" if scenario.safety.enabled else "without the safety filter"
+    print(f"demo: {scenario.controller} controller {filtered}, object {scenario.station.object}, "
           f"{scenario.duration:g} s, {scenario.station.contact_model} contact", flush=True)
-    return _run(scenario, 0)
+    return _run(scenario, 0, force=True)  # the demo's own folder: each demo replaces the last
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -151,15 +128,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--object", default=None)
     p.add_argument("--controller", default=None, choices=CONTROLLERS)
     add_policy_args(p)
-    p.add_argument("--duration", type=float, default=None)
-    p.add_argument("--out", default=None)
+    add_scenario_args(p)
+    p.add_argument("--out", default=None, help="output folder (default: the scenario's output_dir)")
+    p.add_argument("--force", action="store_true", help="replace an earlier run's summary in --out")
     p.add_argument("--meshcat", action="store_true", help="serve Meshcat live on localhost")
-    p.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml)")
-    p.add_argument("--catalog", default=None, help="object catalog YAML")
-    p.add_argument("--trial", type=int, default=0, help="trial index of the pose randomisation")
+    p.add_argument("--trial", type=integer(0), default=0, help="trial index of the pose randomisation")
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("demo", help="the best controller that exists, on the shipped defaults")
+    p = sub.add_parser("demo", help="the project's controller on the shipped defaults (replaces --out)")
     p.add_argument("--out", default="runs/demo")
     p.add_argument("--scenario", default=None)
     p.set_defaults(func=_cmd_demo)

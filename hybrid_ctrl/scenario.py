@@ -32,7 +32,7 @@ import numpy as np
 from hybrid_ctrl.scripted import ScriptedGraspConfig
 from learned_prior.checkpoint import CheckpointError, check_compatible, read_checkpoint
 from learned_prior.policy import DEFAULT_CHECKPOINT
-from plant.config import ConfigError, load_typed
+from plant.config import ConfigError, bounded, check_ranges, load_typed
 from plant.hardware_emulator import EmulatorConfig
 from plant.hardware_station import HardwareConfig
 from plant.objects import SHAPES, ObjectSpec, labels_from_names, load_catalog
@@ -43,6 +43,8 @@ from sims import scenario_path
 
 CONTROLLERS = ("scripted", "policy")
 STATION_TYPES = ("sim", "hardware")
+MAX_DURATION = 600.0  # s, the longest episode a scenario may ask for
+MAX_STEPS = 1_000_000  # simulation steps (duration / station.time_step) one episode may take
 
 
 @dataclass
@@ -103,10 +105,10 @@ class PoseRandomization:
     """
 
     enabled: bool = True
-    position_range: float = 0.01  # m
-    cylinder_yaw_range: float = 10.0  # deg
-    yaw_range: float = 30.0  # deg
-    seed: int = 0
+    position_range: float = bounded(0.01, 0.0, 0.05, "m")
+    cylinder_yaw_range: float = bounded(10.0, 0.0, 180.0, "deg")
+    yaw_range: float = bounded(30.0, 0.0, 180.0, "deg")
+    seed: int = bounded(0, 0, 2**32 - 1)
 
     def sample(self, spec: ObjectSpec, nominal_xy, nominal_yaw: float, trial: int = 0):
         """(x, y, yaw_deg) for trial ``trial``; reproducible from (seed, trial)."""
@@ -128,8 +130,8 @@ class Scenario:
     controller: str = "scripted"
     scripted: ScriptedGraspConfig = field(default_factory=ScriptedGraspConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)  # read when controller is "policy"
-    control_period: float = 0.01  # s (100 Hz, the paper's rate)
-    duration: float = 8.0  # s
+    control_period: float = bounded(0.01, 1e-4, 0.1, "s")  # 100 Hz, the paper's rate
+    duration: float = bounded(8.0, 0.0, MAX_DURATION, "s", low_open=True)
     meshcat: bool = False  # keep a live Meshcat server (localhost) during the run
     recording: bool = True  # write recording.html
     output_dir: str = "runs/latest"
@@ -159,14 +161,17 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if scenario.controller not in CONTROLLERS:
         raise ConfigError(source, "controller",
                           f"unknown controller {scenario.controller!r}; known: {', '.join(CONTROLLERS)}")
-    for key, value in (("station.time_step", st.time_step), ("control_period", scenario.control_period),
-                       ("duration", scenario.duration), ("station.skin.rate", st.skin.rate)):
-        if not value > 0:
-            raise ConfigError(source, key, f"expected a positive number, got {value!r}")
+    check_ranges(scenario, source)
+    if scenario.control_period < st.time_step * (1 - 1e-9):
+        raise ConfigError(source, "control_period",
+                          f"must be at least station.time_step ({st.time_step}), got {scenario.control_period}")
     ratio = scenario.control_period / st.time_step
     if abs(ratio - round(ratio)) > 1e-6:
         raise ConfigError(source, "control_period",
                           f"must be a multiple of station.time_step ({st.time_step}), got {scenario.control_period}")
+    if scenario.duration / st.time_step > MAX_STEPS:
+        raise ConfigError(source, "duration", f"{scenario.duration} s at station.time_step {st.time_step} s is "
+                                              f"{scenario.duration / st.time_step:.0f} steps; at most {MAX_STEPS}")
     if len(st.object_position) != 2:
         raise ConfigError(source, "station.object_position", f"expected [x, y], got {st.object_position!r}")
     _validate_safety(scenario.safety, source)
@@ -278,10 +283,9 @@ def _validate_hardware(scenario: Scenario, source: str) -> None:
                           f"mode (the demonstrator plans with the station's), got {hw.hand_height}")
 
 
-def load_scenario(path: Optional[Path | str] = None) -> Scenario:
-    """A scenario from YAML (defaults for every missing key); None gives the shipped default."""
-
-    if path is None:
-        path = scenario_path("default")
-    path = Path(path)
-    return validate(load_typed(path, Scenario), str(path))
+def load_scenario(path: Optional[Path | str] = None, check: bool = True) -> Scenario:
+    """A scenario from YAML (defaults for every missing key); None gives the shipped default.
+    ``check``: :func:`validate` it (a caller that changes fields first validates after)."""
+    path = Path(path) if path is not None else scenario_path("default")
+    scenario = load_typed(path, Scenario)
+    return validate(scenario, str(path)) if check else scenario

@@ -32,6 +32,7 @@ from hybrid_ctrl.success import evaluate_grasp
 from learned_prior.policy import STATUS_HOLDS, STATUS_UPDATES
 from plant import ports
 from plant.allegro_figures import PARTS
+from plant.config import ConfigError
 from plant.labels import label_names_of
 from plant.meshcat_skin import save_recording
 from plant.objects import ObjectSpec
@@ -73,6 +74,26 @@ def write_json_atomic(path: Path | str, data) -> Path:
     return path
 
 
+SUMMARY_NAME = "summary.json"
+RECORDING_NAME = "recording.html"
+
+
+def claim_output_dir(out: Path | str, force: bool = False) -> Path:
+    """Make ``out`` this run's: refuse a folder holding an earlier run's summary unless ``force``;
+    with ``force`` remove that summary and recording first, so that an interrupted run leaves no
+    summary that looks like its own (this run's is written atomically at its end)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("command line", "--out", f"expected a folder, got the file {str(out)!r}")
+    earlier = out / SUMMARY_NAME
+    if earlier.exists() and not force:
+        raise ConfigError("command line", "--out", f"{str(out)!r} holds an earlier run's {SUMMARY_NAME}; "
+                                                   f"pass --force to replace it, or choose another --out")
+    for name in (SUMMARY_NAME, RECORDING_NAME):
+        (out / name).unlink(missing_ok=True)
+    return out
+
+
 def write_outputs(summary: dict, out_dir: Optional[Path | str], meshcat=None) -> None:
     """Write ``summary.json`` (and ``recording.html`` from ``meshcat``) into ``out_dir``."""
     if out_dir is None:
@@ -80,9 +101,9 @@ def write_outputs(summary: dict, out_dir: Optional[Path | str], meshcat=None) ->
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if meshcat is not None:
-        save_recording(meshcat, out / "recording.html")
-        summary["recording"] = str(out / "recording.html")
-    write_json_atomic(out / "summary.json", summary)
+        save_recording(meshcat, out / RECORDING_NAME)
+        summary["recording"] = str(out / RECORDING_NAME)
+    write_json_atomic(out / SUMMARY_NAME, summary)
 
 
 def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHandles,

@@ -180,3 +180,27 @@ def check_name(name, source: str, key: str) -> str:
         raise ConfigError(source, key, f"expected a name of letters, digits, '_', '.', '-' (at most 64, "
                                        f"starting with a letter or digit, no '..'), got {name!r}")
     return name
+
+
+def bounded(default, low: float, high: float, unit: str = "", low_open: bool = False):
+    """A dataclass field with ``default`` (a list is copied per instance) whose value, or each of
+    its items, :func:`check_ranges` keeps finite and in [low, high] (``(low, high]`` with ``low_open``)."""
+    metadata = {"range": (low, high, unit, low_open)}
+    if isinstance(default, list):
+        return dataclasses.field(default_factory=lambda: list(default), metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def check_ranges(config, source: str, prefix: str = "") -> None:
+    """Check every :func:`bounded` field of dataclass ``config`` and of the dataclasses it holds
+    (recursively); :class:`ConfigError` names ``source``, the key path and the value."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        if "range" in f.metadata:
+            low, high, unit, low_open = f.metadata["range"]
+            values = value if isinstance(value, list) else [value]
+            for i, v in enumerate(values):
+                check_range(v, low, high, source, f"{key}[{i}]" if isinstance(value, list) else key, unit, low_open)
+        elif dataclasses.is_dataclass(value):
+            check_ranges(value, source, key)

@@ -41,6 +41,7 @@ from pydrake.multibody.tree import (
 )
 
 from plant import allegro_figures as fig
+from plant.config import bounded
 
 MODEL_NAME = "allegro_hand_right"
 
@@ -49,21 +50,21 @@ MODEL_NAME = "allegro_hand_right"
 class HandContact:
     """Contact parameters of the hand's skin surface (silicone over the links)."""
 
-    mu_static: float = 1.0
-    mu_dynamic: float = 0.9
-    point_stiffness: float = 2.0e4  # N/m
-    hunt_crossley_dissipation: float = 5.0  # s/m
-    hydroelastic_modulus: float = 5.0e6  # Pa; used only for compliant skin
+    mu_static: float = bounded(1.0, 0.0, 3.0)
+    mu_dynamic: float = bounded(0.9, 0.0, 3.0)
+    point_stiffness: float = bounded(2.0e4, 10.0, 1e8, "N/m")
+    hunt_crossley_dissipation: float = bounded(5.0, 0.0, 100.0, "s/m")
+    hydroelastic_modulus: float = bounded(5.0e6, 1e3, 1e10, "Pa")  # used only for compliant skin
     compliant: bool = False  # False: rigid hydroelastic links
-    mesh_resolution_hint: float = 0.006  # m; hydroelastic mesh of the fingertip spheres
+    mesh_resolution_hint: float = bounded(0.006, 1e-3, 0.05, "m")  # hydroelastic mesh of the fingertip spheres
 
 
 @dataclass
 class PdGains:
     """Joint PD gains of the position-controlled actuators."""
 
-    kp: float = 3.0  # N*m/rad
-    kd: float = 0.1  # N*m*s/rad
+    kp: float = bounded(3.0, 0.0, 100.0, "N*m/rad", low_open=True)
+    kd: float = bounded(0.1, 0.0, 10.0, "N*m*s/rad")
 
 
 def _fmt(values: Sequence[float]) -> str:

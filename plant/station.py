@@ -35,6 +35,7 @@ from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
 from plant import ports
 from plant.allegro_figures import NUM_JOINTS
+from plant.config import bounded
 from plant.hand_model import HandContact, HandIndexing, PdGains, add_hand
 from plant.meshcat_skin import add_meshcat
 from plant.objects import ObjectSpec, add_object, load_catalog
@@ -52,12 +53,12 @@ class StationConfig:
     object: str = "potato_chip_cylinder"
     catalog: str = ""  # empty: the built-in catalog
     contact_model: str = "hydroelastic_with_fallback"
-    time_step: float = 0.005
-    hand_height: float = 0.13  # m, hand root above the desk top
-    object_position: List[float] = field(default_factory=lambda: [0.10, 0.0])  # x, y on the desk
-    object_yaw: float = 0.0  # deg
-    desk_friction: float = 0.5
-    object_resolution_hint: float = 0.01  # m, hydroelastic mesh of the object
+    time_step: float = bounded(0.005, 1e-4, 0.02, "s")
+    hand_height: float = bounded(0.13, 0.05, 0.5, "m")  # hand root above the desk top
+    object_position: List[float] = bounded([0.10, 0.0], -0.3, 0.3, "m")  # x, y on the desk
+    object_yaw: float = bounded(0.0, -180.0, 180.0, "deg")
+    desk_friction: float = bounded(0.5, 0.0, 3.0)
+    object_resolution_hint: float = bounded(0.01, 1e-3, 0.05, "m")  # hydroelastic mesh of the object
     with_skin: bool = True
     skin: SkinConfig = field(default_factory=SkinConfig)
     gains: PdGains = field(default_factory=PdGains)

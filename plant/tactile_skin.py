@@ -35,19 +35,21 @@ from pydrake.multibody.plant import ContactResults
 from pydrake.multibody.tree import BodyIndex as _BodyIndex
 from pydrake.systems.framework import LeafSystem
 
+from plant.config import bounded
+
 
 @dataclass
 class SkinConfig:
     """Sampling and sensor model of the skin (noise, bias and saturation off by default)."""
 
-    rate: float = 100.0  # Hz
-    sigma: float = 0.003  # m, spread of a contact over neighbouring taxels
-    face_detail_area: float = 1e-4  # m^2, contact surfaces above this are split face by face (0: all)
-    cutoff: float = 0.0075  # m, beyond this distance from every taxel a contact is not sensed
-    noise_std: float = 0.0  # N, white noise per axis and sample
-    bias_std: float = 0.0  # N, constant offset per axis drawn once per run
-    saturation: float = 0.0  # N, clip per axis (0: none)
-    seed: int = 0
+    rate: float = bounded(100.0, 1.0, 1000.0, "Hz")
+    sigma: float = bounded(0.003, 0.0, 0.02, "m", low_open=True)  # spread of a contact over neighbouring taxels
+    face_detail_area: float = bounded(1e-4, 0.0, 1e-2, "m^2")  # contact surfaces above this are split face by face (0: all)
+    cutoff: float = bounded(0.0075, 0.0, 0.05, "m", low_open=True)  # beyond this distance from every taxel a contact is not sensed
+    noise_std: float = bounded(0.0, 0.0, 10.0, "N")  # white noise per axis and sample
+    bias_std: float = bounded(0.0, 0.0, 10.0, "N")  # constant offset per axis drawn once per run
+    saturation: float = bounded(0.0, 0.0, 1000.0, "N")  # clip per axis (0: none)
+    seed: int = bounded(0, 0, 2**32 - 1)
 
 
 def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: np.ndarray,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import sys
 
+from hybrid_ctrl.cli_args import integer
 from learned_prior.checkpoint import CheckpointError
 from learned_prior.demos import DemoFormatError
 from learned_prior.features import analyze
@@ -24,9 +25,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--checkpoint", required=True, help="a checkpoint from hybrid-ctrl train (best.pt)")
     p.add_argument("--data", required=True, help="demonstrations (HDF5) recorded with the same skin layout")
     p.add_argument("--out", default="runs/features", help="output folder: pca.png, pca.json")
-    p.add_argument("--last-steps", type=int, default=45, help="final-posture steps per trial (paper: 45)")
+    p.add_argument("--last-steps", type=integer(1), default=45, help="final-posture steps per trial (paper: 45)")
     p.add_argument("--trials", default="train", choices=("train", "validation", "all"))
-    p.add_argument("--layer", type=int, default=-1, help="graph layer, 0-based (-1: the last, as the paper)")
+    p.add_argument("--layer", type=integer(-1, 64), default=-1, help="graph layer, 0-based (-1: the last, as the paper)")
     p.set_defaults(func=run)
 
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hybrid_ctrl.demos.collect import CollectConfig, collect
+from hybrid_ctrl.cli_args import add_scenario_args, integer, output_file
+from hybrid_ctrl.demos.collect import DRAW_STRIDE, CollectConfig, collect
 from learned_prior.demos import DemoFormatError, complete_ids, open_demos
 from learned_prior.preprocess import build_split, describe_split
 
@@ -22,14 +23,12 @@ from learned_prior.preprocess import build_split, describe_split
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("collect", help="record scripted demonstrations (HDF5)")
     p.add_argument("--objects", default="train", help="train | untrained | all | comma-separated names")
-    p.add_argument("--trials", type=int, default=10, help="successful trials per object")
-    p.add_argument("--out", default="demos.h5")
-    p.add_argument("--workers", type=int, default=1, help="simulation processes (spawned)")
-    p.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml)")
-    p.add_argument("--catalog", default=None, help="object catalog YAML")
-    p.add_argument("--seed", type=int, default=0, help="seed of the pose randomisation")
-    p.add_argument("--duration", type=float, default=17.0, help="seconds per trial")
-    p.add_argument("--max-attempts-per-trial", dest="max_attempts", type=int, default=3)
+    p.add_argument("--trials", type=integer(1, DRAW_STRIDE), default=10, help="successful trials per object")
+    p.add_argument("--out", type=output_file((".h5", ".hdf5")), default=Path("demos.h5"))
+    p.add_argument("--workers", type=integer(1, 256), default=1, help="simulation processes (spawned)")
+    add_scenario_args(p, duration_default=17.0)
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0, help="seed of the pose randomisation")
+    p.add_argument("--max-attempts-per-trial", dest="max_attempts", type=integer(1, 100), default=3)
     p.add_argument("--keep-failed", action="store_true",
                    help="store a slot's last attempt even if it failed (success=False)")
     p.add_argument("--no-progress", dest="progress", action="store_false")

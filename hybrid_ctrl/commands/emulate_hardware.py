@@ -22,6 +22,7 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import Simulator
 
 from hybrid_ctrl.cli import main as cli_main
+from hybrid_ctrl.cli_args import number
 from hybrid_ctrl.scenario import Scenario, load_scenario
 from plant.config import ConfigError, check_against_schema, read_yaml
 from plant.hardware_emulator import (
@@ -126,9 +127,9 @@ def add_parser(subparsers):
     p = subparsers.add_parser("emulate-hardware",
                               help="run the sim station behind the hand's LCM channels (no hand needed)")
     p.add_argument("--scenario", default=None, help="scenario YAML (its station: and hardware: sections)")
-    p.add_argument("--duration", type=float, default=0.0, help="seconds of emulation (0: until Ctrl-C)")
+    p.add_argument("--duration", type=number(0.0, low_open=False), default=0.0, help="seconds of emulation (0: until Ctrl-C)")
     p.add_argument("--lcm-url", default=None, help="override hardware.lcm_url")
-    p.add_argument("--realtime-rate", type=float, default=1.0)
+    p.add_argument("--realtime-rate", type=number(0.0, 100.0), default=1.0)
     p.add_argument("--fault", action="append", help=FAULT_HELP)
     p.add_argument("--json", action="store_true", help="print only the final JSON line")
     p.set_defaults(func=run)

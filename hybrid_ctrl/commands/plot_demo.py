@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 
+from hybrid_ctrl.cli_args import output_file
 from hybrid_ctrl.demos.plot_demo import plot_trial
 from learned_prior.demos import DemoFormatError
 
@@ -15,7 +16,7 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("plot-demo", help="plot one trial of a demos HDF5 file (PNG)")
     p.add_argument("path", metavar="DEMOS.h5")
     p.add_argument("--trial", default="0", help="trial id (e.g. sponge/0003) or index (default 0)")
-    p.add_argument("--out", default="trial.png")
+    p.add_argument("--out", type=output_file((".png", ".pdf", ".svg")), default="trial.png")
     p.set_defaults(func=run)
 
 

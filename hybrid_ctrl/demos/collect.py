@@ -80,8 +80,7 @@ class CollectResult:
 
 def base_scenario(cfg: CollectConfig):
     """The scenario every trial starts from (no recording, no Meshcat, the given seed/duration)."""
-
-    scenario = load_scenario(cfg.scenario)
+    scenario = load_scenario(cfg.scenario, check=False)
     if cfg.catalog:
         scenario.station.catalog = str(cfg.catalog)
     scenario.duration = float(cfg.duration)

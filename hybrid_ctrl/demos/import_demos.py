@@ -22,6 +22,11 @@
 ``--joint-order``), ``tactile`` (T, N, 3) or (T, 3N), ``time`` (T,) or ``rate`` (scalar),
 ``object_pose`` (T, 7) and ``finger_force`` (T, 5) optional, ``labels`` (6,) optional.
 
+**Time** is in seconds unless ``--time-unit ms|us`` says otherwise; a log whose mean sample
+rate, read in that unit, lies outside 10 Hz - 10 kHz is refused (the unit is wrong), as is one
+longer than an hour. **Angles** are radians: a value outside a joint's limits by more than
+0.05 rad is refused.
+
 Every channel is resampled to 100 Hz by linear interpolation on t = t_0 + k / 100,
 k = 0 .. floor((t_end - t_0) 100). Missing finger forces are summed from the tactile normal
 readings per finger; a missing object pose is stored as the identity pose at the origin with
@@ -38,12 +43,16 @@ import numpy as np
 
 from hybrid_ctrl import __version__
 from learned_prior.demos import FINGER_FORCE_NAMES, RATE_HZ, Header, Trial, open_demos, trial_id, write_demos
-from plant.allegro_figures import JOINT_NAMES
-from plant.config import ConfigError, parse_yaml
+from plant.allegro_figures import JOINT_NAMES, REVOLUTE_JOINTS
+from plant.config import ConfigError, check_name, parse_yaml
 from plant.joint_order import JointOrder, available_joint_orders, joint_order
 from plant.objects import label_class, labels_from_names, load_catalog
 from plant.skin_layout import load_layout
 
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}  # --time-unit: seconds per unit of the time column
+RATE_RANGE = (10.0, 10_000.0)  # Hz: a log's mean sample rate must lie here (else the unit is wrong)
+MAX_DURATION = 3600.0  # s, the longest recording one trial may hold (resampled to 100 Hz)
+ANGLE_TOLERANCE = 0.05  # rad a recorded angle may lie outside the joint's limits (encoder offsets)
 POSE_COLUMNS = ("object_qw", "object_qx", "object_qy", "object_qz", "object_x", "object_y", "object_z")
 FORCE_COLUMNS = tuple(f"force_{n}" for n in FINGER_FORCE_NAMES)
 
@@ -173,22 +182,53 @@ def resample_uniform(time: np.ndarray, channels: Dict[str, np.ndarray], rate: fl
     return grid - time[0], out
 
 
+def _seconds(time, rate: Optional[float], samples: int, time_unit: str, source: str) -> np.ndarray:
+    """The log's sample times in seconds: its time column in ``time_unit``, or ``i / rate``;
+    refused unless strictly increasing at a mean rate in :data:`RATE_RANGE` and at most
+    :data:`MAX_DURATION` long."""
+    if time is None:
+        if not rate:
+            raise ConfigError(source, "rate", "no time column/array: give --rate HZ")
+        time, time_unit = np.arange(samples) / float(rate), "s"
+    if time_unit not in TIME_UNITS:
+        raise ConfigError(source, "--time-unit", f"expected one of {', '.join(TIME_UNITS)}, got {time_unit!r}")
+    time = np.asarray(time, float) * TIME_UNITS[time_unit]
+    if samples < 2 or not np.all(np.isfinite(time)) or np.any(np.diff(time) <= 0):
+        raise ConfigError(source, "time", "must be finite and strictly increasing, with at least 2 samples")
+    span = time[-1] - time[0]
+    mean_rate = (samples - 1) / span
+    if not RATE_RANGE[0] <= mean_rate <= RATE_RANGE[1]:
+        raise ConfigError(source, "time", f"the samples come at {mean_rate:.4g} Hz read in {time_unit}, outside "
+                                          f"{RATE_RANGE[0]:g}-{RATE_RANGE[1]:g} Hz: is --time-unit (s, ms, us) right?")
+    if span > MAX_DURATION:
+        raise ConfigError(source, "time", f"the recording spans {span:.4g} s, at most {MAX_DURATION:g} s per trial")
+    return time
+
+
+def _check_angles(q: np.ndarray, source: str, name: str) -> None:
+    """Refuse joint angles (T, 16) rad outside the joint limits by more than :data:`ANGLE_TOLERANCE`."""
+    lower = np.array([j.lower for j in REVOLUTE_JOINTS]) - ANGLE_TOLERANCE
+    upper = np.array([j.upper for j in REVOLUTE_JOINTS]) + ANGLE_TOLERANCE
+    bad = ~np.isfinite(q) | (q < lower) | (q > upper)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        raise ConfigError(source, name, f"{int(bad.sum())} value(s) outside the joint limits, first "
+                                        f"{JOINT_NAMES[j]} = {q[k, j]!r} rad at sample {k} (limits "
+                                        f"[{lower[j] + ANGLE_TOLERANCE:.3f}, {upper[j] - ANGLE_TOLERANCE:.3f}]): "
+                                        f"angles must be in radians")
+
+
 def recording_to_trial(cols: Dict[str, np.ndarray], tid: str, layout, labels: Sequence[float], rate: Optional[float],
-                       source: str, attrs: dict) -> Trial:
+                       source: str, attrs: dict, time_unit: str = "s") -> Trial:
     """One imported recording -> a demos.Trial at 100 Hz in project joint order (``source``
     names the input in errors)."""
 
     q = cols["q_measured"]
     T = len(q)
-    time = cols.get("time")
-    if time is None:
-        rate = cols.get("rate", rate)
-        if not rate:
-            raise ConfigError(source, "rate", "no time column/array: give --rate HZ")
-        time = np.arange(T) / float(rate)
-    time = np.asarray(time, float)
-    if np.any(np.diff(time) <= 0):
-        raise ConfigError(source, "time", "must be strictly increasing")
+    time = _seconds(cols.get("time"), cols.get("rate", rate), T, time_unit, source)
+    _check_angles(q, source, "q_measured")
+    if cols.get("q_commanded") is not None:
+        _check_angles(cols["q_commanded"], source, "q_commanded")
     tactile = np.asarray(cols["tactile"], float)
     if tactile.shape != (T, 3 * layout.num_taxels):
         raise ConfigError(source, "tactile", f"expected {3 * layout.num_taxels} values per sample for layout "
@@ -217,9 +257,12 @@ def recording_to_trial(cols: Dict[str, np.ndarray], tid: str, layout, labels: Se
 
 
 def import_recordings(inputs: Sequence, fmt: str, joint_order_spec: str, obj: str, out, layout_name="paper-384",
-                      labels: Optional[str] = None, rate: Optional[float] = None, catalog=None) -> List[str]:
-    """Convert ``inputs`` and add them to ``out`` (created or appended atomically) -> new ids."""
-
+                      labels: Optional[str] = None, rate: Optional[float] = None, catalog=None,
+                      time_unit: str = "s") -> List[str]:
+    """Convert ``inputs`` and add them to ``out`` -> the new trial ids. Every input is converted
+    and checked before ``out`` is touched, and ``out`` is rewritten atomically: a failed import
+    leaves it as it was."""
+    check_name(obj, "import-demos", "--object")
     if fmt not in ("csv", "npz"):
         raise ConfigError("import-demos", "format", f"expected csv or npz, got {fmt!r}")
     layout = load_layout(layout_name)
@@ -248,6 +291,7 @@ def import_recordings(inputs: Sequence, fmt: str, joint_order_spec: str, obj: st
             raise ConfigError(str(path), "labels", f"object {obj!r} is not in the catalog and the log has no "
                                                    f"labels: give --labels")
         attrs = {"object": obj, "trial": k + n, "joint_order": order.name, "source": f"import:{fmt}:{path.name}"}
-        trials.append(recording_to_trial(cols, trial_id(obj, k + n), layout, values, rate, str(path), attrs))
+        trials.append(recording_to_trial(cols, trial_id(obj, k + n), layout, values, rate, str(path), attrs,
+                                         time_unit))
     write_demos(out, header, trials, base=[out] if out.is_file() else [])
     return [t.id for t in trials]

@@ -20,7 +20,6 @@ class: success rate and the peak measured total force against the total limit).
 from __future__ import annotations
 
 import dataclasses
-import json
 import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -29,6 +28,7 @@ from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.experiments.evaluate import max_present, mean_present, trial_scenario
 from hybrid_ctrl.parallel import parallel_map
 from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.summary import write_json_atomic
 from plant.objects import load_catalog
 from safety_qp.limits import CLASS_KEYS, DEFAULT_KEY, LimitsTable, load_limits
 
@@ -289,26 +289,35 @@ def outputs_for(out: Path | str) -> Tuple[Path, Path, Path]:
 def tune_limits(scenario: Scenario, objects: Sequence[str], trials: int, out: Path | str, seed: int = 0,
                 scales: Sequence[float] = DEFAULT_SCALES, target_success: float = 0.9, workers: int = 1,
                 base_limits: Optional[str] = None, progress: bool = False) -> dict:
-    """Run :func:`sweep` and write the tuned YAML, the sweep JSON and the PNG next to ``out``."""
+    """Run :func:`sweep`; write the sweep JSON and PNG next to ``out``, and the tuned limits YAML
+    ``out`` only when every swept class reached ``target_success`` at some scale (a table with a
+    class known to miss the target is not written; ``outputs.limits`` is then None)."""
     report = sweep(scenario, objects, trials, seed, scales, target_success, workers, base_limits, progress)
     yaml_path, json_path, png_path = outputs_for(out)
+    yaml_path.parent.mkdir(parents=True, exist_ok=True)
+    missed = [key for key, entry in report["classes"].items() if not entry["reached_target"]]
+    if not missed:
+        write_limits(report["table"], yaml_path, _limits_header(report, objects, trials, seed, scenario,
+                                                                target_success, json_path, png_path))
+        load_limits(yaml_path)  # what it wrote must load
+    plot_sweep(report, png_path)
+    data = {k: v for k, v in report.items() if k != "table"}
+    data["missed_target"] = missed
+    data["outputs"] = {"limits": None if missed else str(yaml_path), "json": str(json_path), "plot": str(png_path)}
+    write_json_atomic(json_path, data)
+    report["outputs"], report["missed_target"] = data["outputs"], missed
+    return report
+
+
+def _limits_header(report: dict, objects, trials: int, seed: int, scenario: Scenario, target_success: float,
+                   json_path: Path, png_path: Path) -> str:
     lines = [f"Tuned by `hybrid-ctrl tune-limits` from {report['base_limits']}",
              f"objects {', '.join(objects)}; {trials} trial(s) each, seed {seed}, duration {scenario.duration:g} s;",
              f"scales {', '.join(f'{s:g}' for s in report['scales'])}; target success {target_success:g}.",
              "Kept per class (finger_max and total_max scaled; the sweep is in "
              f"{json_path.name}, {png_path.name}):"]
-    for key, entry in report["classes"].items():
-        lines.append(f"  {key}: x{entry['chosen_scale']:g}" + ("" if entry["reached_target"] else
-                                                               " (target not reached: best success rate)"))
-    write_limits(report["table"], yaml_path, "\n".join(lines) + "\n")
-
-    load_limits(yaml_path)  # what it wrote must load
-    plot_sweep(report, png_path)
-    data = {k: v for k, v in report.items() if k != "table"}
-    data["outputs"] = {"limits": str(yaml_path), "json": str(json_path), "plot": str(png_path)}
-    json_path.write_text(json.dumps(data, indent=2))
-    report["outputs"] = data["outputs"]
-    return report
+    lines += [f"  {key}: x{entry['chosen_scale']:g}" for key, entry in report["classes"].items()]
+    return "\n".join(lines) + "\n"
 
 
 def format_table(report: dict) -> str:

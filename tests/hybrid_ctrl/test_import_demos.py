@@ -6,7 +6,7 @@ import pytest
 
 from hybrid_ctrl.cli import main
 from learned_prior.demos import load_demos
-from plant.allegro_figures import JOINT_NAMES
+from plant.allegro_figures import JOINT_NAMES, REVOLUTE_JOINTS
 from plant.joint_order import joint_order
 
 N = 384
@@ -15,9 +15,11 @@ T = 40
 
 @pytest.fixture(scope="module")
 def recording():
-    """A log in project order: joint j follows 0.1 j + sin(t + j), tactile a known ramp."""
+    """A log in project order: joint j swings sin(t + j) across its range, tactile a known ramp."""
     t = np.arange(T) / 100.0
-    q = 0.1 * np.arange(16)[None] + np.sin(t[:, None] + np.arange(16)[None])
+    lower = np.array([j.lower for j in REVOLUTE_JOINTS])
+    upper = np.array([j.upper for j in REVOLUTE_JOINTS])
+    q = lower + (upper - lower) * (0.5 + 0.4 * np.sin(t[:, None] + np.arange(16)[None]))
     tactile = np.zeros((T, N, 3))
     tactile[:, :, 2] = np.outer(np.linspace(0, 1, T), np.linspace(0, 0.01, N))
     tactile[:, :, 0] = 0.001
@@ -65,7 +67,7 @@ def test_csv_named_columns_with_ros1_names_time_at_50_hz(tmp_path, recording):
     t50, q50, tac50 = t[::2], q[::2], tactile[::2]  # the same curve logged at 50 Hz
     names = joint_order("ros1").driver_names  # joint_0.0 ... in slot order = project order
     header = ["time"] + list(names) + [f"cmd_{n}" for n in JOINT_NAMES] + [f"tactile_{j}" for j in range(3 * N)]
-    cmd = q50 + 0.5
+    cmd = q50 + 0.05  # the command leads the measured angles, inside the limits
     columns = [t50] + [q50[:, i] for i in range(16)] + [cmd[:, i] for i in range(16)] + list(tac50.reshape(len(t50), -1).T)
     write_csv(tmp_path / "log50.csv", header, columns)
     out = tmp_path / "r.h5"

@@ -82,20 +82,20 @@ def test_the_sweep_keeps_the_lowest_scale_that_grasps(monkeypatch, tmp_path):
 
 
 def test_a_tiny_real_sweep_from_the_command_line(tmp_path, capsys):
+    """0.3 s episodes lift nothing: no scale reaches the target, so no limits file is written
+    (a table known to miss its target is not shipped), but the sweep's JSON and plot are."""
     scenario = tmp_path / "short.yaml"
     scenario.write_text("duration: 0.3\nrecording: false\n")
     out = tmp_path / "sweep" / "limits.yaml"
     code = main(["tune-limits", "--objects", "potato_chip_cylinder", "--trials", "1", "--scales", "0.5,1.0",
                  "--scenario", str(scenario), "--out", str(out), "--no-progress"])
-    assert code == 0
-    table = load_limits(out)  # loadable, same schema
-    base = load_limits()
-    entry = json.loads(out.with_suffix(".json").read_text())["classes"]["light-hard-slippery"]
+    assert code == 1
+    assert not out.exists()
+    report = json.loads(out.with_suffix(".json").read_text())
+    entry = report["classes"]["light-hard-slippery"]
     assert [s["runs"] for s in entry["sweep"]] == [1, 1]
     assert all(s["success_rate"] == 0.0 for s in entry["sweep"])  # 0.3 s: nothing is lifted yet
     assert not entry["reached_target"] and entry["chosen_scale"] == 0.5
-    kept = table.classes["light-hard-slippery"]
-    assert kept.total_max == pytest.approx(0.5 * base.classes["light-hard-slippery"].total_max)
-    assert table.classes["heavy-hard-slippery"] == base.classes["heavy-hard-slippery"]
+    assert report["missed_target"] == ["light-hard-slippery"] and report["outputs"]["limits"] is None
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "light-hard-slippery" in capsys.readouterr().out
+    assert "no scale reached the success target for light-hard-slippery" in capsys.readouterr().out

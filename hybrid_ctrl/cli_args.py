@@ -1,0 +1,116 @@
+"""Command-line arguments shared by the ``hybrid-ctrl`` sub-commands, checked as they are parsed.
+
+Numbers are range-checked by argparse types (``--trial -5`` is "argument --trial: expected an
+integer >= 0, got '-5'", never a traceback); scenario flags are applied to the scenario before
+it is validated, so ``--catalog FILE`` works with any user catalog; output paths are checked
+before a long run starts.
+"""
+
+import argparse
+import math
+from pathlib import Path
+from typing import Optional, Sequence
+
+from hybrid_ctrl.scenario import Scenario, load_scenario, validate
+from plant.config import ConfigError
+
+
+def integer(low: int = 0, high: Optional[int] = None):
+    """An argparse type: an integer in [low, high]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            span = f">= {low}" if high is None else f"in [{low}, {high}]"
+            raise argparse.ArgumentTypeError(f"expected an integer {span}, got {text!r}")
+        return value
+    return parse
+
+
+def number(low: float = 0.0, high: float = math.inf, low_open: bool = True):
+    """An argparse type: a finite number in (low, high] (``[low, high]`` unless ``low_open``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        below = value <= low if low_open else value < low
+        if not math.isfinite(value) or below or value > high:
+            span = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+            raise argparse.ArgumentTypeError(f"expected a finite number in {span}, got {text!r}")
+        return value
+    return parse
+
+
+def numbers(low: float = 0.0, high: float = math.inf):
+    """An argparse type: comma-separated finite numbers in (low, high], at least one."""
+    one = number(low, high)
+
+    def parse(text: str) -> list:
+        parts = [p for p in text.split(",") if p.strip()]
+        if not parts:
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+        return [one(p.strip()) for p in parts]
+    return parse
+
+
+def output_file(suffixes: Sequence[str] = ()):
+    """An argparse type: a file path to write (not a folder; with one of ``suffixes`` if given)."""
+    def parse(text: str) -> Path:
+        path = Path(text)
+        if not text or path.is_dir():
+            raise argparse.ArgumentTypeError(f"expected a file to write, got the folder {text!r}")
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise argparse.ArgumentTypeError(f"expected a file ending in {', '.join(suffixes)}, got {text!r}")
+        return path
+    return parse
+
+
+def add_policy_args(parser) -> None:
+    """``--checkpoint`` and ``--blend`` (the learned policy's; need ``--controller policy``)."""
+    parser.add_argument("--checkpoint", default=None,
+                        help="policy checkpoint (default: the scenario's policy.checkpoint, else the "
+                             "shipped learned_prior/data/gcn-compact.pt); needs --controller policy")
+    parser.add_argument("--blend", type=number(0.0, 1.0), default=None, help="policy blend in (0, 1] (default 1)")
+
+
+def add_scenario_args(parser, duration_default: Optional[float] = None) -> None:
+    """``--scenario``, ``--catalog`` and ``--duration``, which every episode-running command takes."""
+    parser.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml)")
+    parser.add_argument("--catalog", default=None, help="object catalog YAML (default: the built-in one)")
+    parser.add_argument("--duration", type=number(0.0), default=duration_default,
+                        help="seconds per episode (default: the scenario's)")
+
+
+def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
+    """The scenario of ``--scenario`` (the shipped default when absent) with the flags that are
+    given applied (``--object``, ``--catalog``, ``--controller``, ``--checkpoint``, ``--blend``,
+    ``--duration``, ``--meshcat``, ``--out``), then validated as a whole."""
+    path = getattr(args, "scenario", None)
+    source = source or str(path or "command line")
+    scenario = load_scenario(path, check=False)
+    for flag, apply in (("object", lambda v: setattr(scenario.station, "object", v)),
+                        ("catalog", lambda v: setattr(scenario.station, "catalog", str(v))),
+                        ("controller", lambda v: setattr(scenario, "controller", v)),
+                        ("duration", lambda v: setattr(scenario, "duration", float(v))),
+                        ("out", lambda v: setattr(scenario, "output_dir", str(v)))):
+        value = getattr(args, flag, None)
+        if value is not None:
+            apply(value)
+    if getattr(args, "meshcat", False):
+        scenario.meshcat = True
+    _apply_policy_args(scenario, args, source)
+    return validate(scenario, source)
+
+
+def _apply_policy_args(scenario: Scenario, args, source: str) -> None:
+    for flag, key in (("--checkpoint", "checkpoint"), ("--blend", "blend")):
+        value = getattr(args, key, None)
+        if value is None:
+            continue
+        if scenario.controller != "policy":
+            raise ConfigError(source, flag, f"is for the policy controller, but the controller is "
+                                            f"{scenario.controller!r} (add --controller policy)")
+        setattr(scenario.policy, key, str(value) if key == "checkpoint" else float(value))
