@@ -129,7 +129,8 @@ def add_parser(subparsers):
     p.add_argument("--scenario", default=None, help="scenario YAML (its station: and hardware: sections)")
     p.add_argument("--duration", type=number(0.0, low_open=False), default=0.0, help="seconds of emulation (0: until Ctrl-C)")
     p.add_argument("--lcm-url", default=None, help="override hardware.lcm_url")
-    p.add_argument("--realtime-rate", type=number(0.0, 100.0), default=1.0)
+    p.add_argument("--realtime-rate", type=number(0.0, 100.0, low_open=False), default=1.0,
+                   help="1: the wall clock; 0: as fast as it goes")
     p.add_argument("--fault", action="append", help=FAULT_HELP)
     p.add_argument("--json", action="store_true", help="print only the final JSON line")
     p.set_defaults(func=run)
