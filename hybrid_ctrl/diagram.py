@@ -195,21 +195,12 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
 
 def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec, layout,
                 labels, label_values: np.ndarray):
-    """Add ``GcnPolicy`` (named ``controller``) and connect its inputs; the labels it reads are
-    the controller's (:func:`planning_spec`), a ``controller_labels`` source when they differ
-    from the filter's."""
-    import torch
+    """Add the policy (:func:`learned_prior.policy.policy_system`, named ``controller``) and
+    connect its inputs; the labels it reads are the controller's (:func:`planning_spec`), a
+    ``controller_labels`` source when they differ from the filter's."""
+    from learned_prior.policy import policy_system  # torch: heavy, and only a policy needs it
 
-    from hybrid_ctrl.scenario import policy_checkpoint
-    from learned_prior.policy import GcnPolicy
-
-    if scenario.policy.threads > 0:  # torch's threads and numpy's BLAS threads (NumpyPlan)
-        from learned_prior.numpy_inference import set_blas_threads
-
-        torch.set_num_threads(int(scenario.policy.threads))
-        set_blas_threads(int(scenario.policy.threads))
-    policy = builder.AddNamedSystem("controller", GcnPolicy(
-        str(policy_checkpoint(scenario.policy)), layout, scenario.control_period, blend=scenario.policy.blend))
+    policy = builder.AddNamedSystem("controller", policy_system(scenario.policy, layout, scenario.control_period))
     planned = np.asarray(planning_spec(scenario, spec).labels, dtype=float)
     if not np.array_equal(planned, label_values):
         labels = builder.AddNamedSystem("controller_labels", ConstantVectorSource(planned))

@@ -13,8 +13,8 @@ Unknown keys, wrong types and unknown names are errors naming the file, key and 
 ``safety`` (:class:`SafetyConfig`) puts the OSQP filter between the controller and the station;
 ``controller_labels_override`` gives the controller (the scripted demonstrator's grip plan) other
 labels than the object's, as ``safety.labels_override`` does for the filter (the wrong-label test);
-``controller: policy`` drives the hand with the learned prior (:class:`learned_prior.policy.GcnPolicy`,
-configured by ``policy``: :class:`PolicyConfig`) instead of the scripted demonstrator;
+``controller: policy`` drives the hand with the learned prior (:class:`learned_prior.policy.PolicySystem`,
+configured by ``policy``: :class:`learned_prior.config.PolicyConfig`) instead of the scripted demonstrator;
 ``station_type: hardware`` drives the hand over LCM (``hardware``: channels, rates, watchdog,
 see :class:`plant.hardware_station.HardwareConfig`) instead of the sim station; ``emulator``
 is read by ``hybrid-ctrl emulate-hardware`` only. Paths (``safety.limits``, like
@@ -36,6 +36,7 @@ from plant.objects import ObjectSpec, labels_from_names, load_catalog
 from plant.skin_layout import available_layouts
 from plant.station import CONTACT_MODELS, StationConfig
 from hybrid_ctrl.scripted import ScriptedGraspConfig
+from learned_prior.config import PolicyConfig, policy_checkpoint, validate_policy  # noqa: F401 (re-exported)
 
 CONTROLLERS = ("scripted", "policy")
 STATION_TYPES = ("sim", "hardware")
@@ -73,21 +74,6 @@ class SafetyConfig:
     free_finger_ramp: Optional[float] = None  # None: free_finger_engage (a step)
     max_joint_speed: float = 7.0
     contact_finger_speed: float = 2.0
-
-
-@dataclass
-class PolicyConfig:
-    """The learned policy (``controller: policy``).
-
-    ``checkpoint``: a checkpoint file (``hybrid-ctrl train`` writes them; relative to the working
-    directory); empty: the shipped default ``learned_prior/data/gcn-compact.pt``. ``blend`` in
-    (0, 1]: 1 drives the hand with each prediction directly, < 1 low-passes the proposals.
-    ``threads``: threads for the forward pass, torch's and numpy's BLAS (process-wide; 0: leave
-    their defaults); 1 keeps parallel evaluation workers from oversubscribing the CPU."""
-
-    checkpoint: str = ""
-    blend: float = 1.0
-    threads: int = 1
 
 
 @dataclass
@@ -222,36 +208,10 @@ def _validate_safety(safety: SafetyConfig, source: str) -> None:
         load_limits(safety.limits)  # its own errors name the limits file, key and value
 
 
-def policy_checkpoint(policy: PolicyConfig) -> Path:
-    """The checkpoint file ``policy`` names (the shipped default when empty)."""
-    if policy.checkpoint:
-        return Path(policy.checkpoint)
-    from learned_prior.policy import DEFAULT_CHECKPOINT
-
-    return DEFAULT_CHECKPOINT
-
-
 def _validate_policy(scenario: Scenario, source: str) -> None:
-    policy = scenario.policy
-    if not 0.0 < policy.blend <= 1.0:
-        raise ConfigError(source, "policy.blend", f"expected a number in (0, 1], got {policy.blend!r}")
-    if policy.threads < 0:
-        raise ConfigError(source, "policy.threads", f"expected an integer >= 0, got {policy.threads!r}")
-    path = policy_checkpoint(policy)
-    if not path.is_file():
-        what = (f"no such checkpoint file {policy.checkpoint!r}" if policy.checkpoint else
-                f"empty (the shipped default) but {str(path)!r} does not exist; train one with "
-                f"`hybrid-ctrl train --model gcn-compact ...` and pass its file")
-        raise ConfigError(source, "policy.checkpoint", what)
-    from learned_prior.checkpoint import CheckpointError, check_compatible, read_checkpoint
-    from plant.skin_layout import load_layout
-
     layout_name = (scenario.hardware.skin_layout or scenario.station.skin_layout
                    if scenario.station_type == "hardware" else scenario.station.skin_layout)
-    try:
-        check_compatible(read_checkpoint(path), path, load_layout(layout_name))
-    except CheckpointError as error:
-        raise ConfigError(source, "policy.checkpoint", str(error)) from None
+    validate_policy(scenario.policy, layout_name, source)
 
 
 def _validate_hardware(scenario: Scenario, source: str) -> None:

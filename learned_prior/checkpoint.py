@@ -4,14 +4,18 @@ A checkpoint is one ``torch.save``'d dict of plain values and tensors only (no p
 classes), so it loads with ``weights_only=True``::
 
     format            "hybrid-ctrl-checkpoint"     format_version   1
-    model             ModelConfig as a dict: name, gcn, fc, node_reduction, use_labels,
-                      num_taxels, in_channels, num_joints, num_labels, horizon, description
+    model             the model's config as a dict (:func:`learned_prior.registry.config_to_dict`):
+                      ``name`` (the registered model name), ``num_taxels``, ``use_labels`` and the
+                      model's own fields (for TactileJointModel: gcn, fc, node_reduction, conv,
+                      conv_options, in_channels, num_joints, num_labels, horizon, description;
+                      a checkpoint without ``conv`` has GCNConv layers)
     layout            {name, fingerprint, num_taxels} of the skin layout it was trained on
     joint_names       the 16 input/output joints, in order (joint_0 .. joint_15)
     label_names       the 6 labels, in order (light, heavy, hard, soft, non_slippery, slippery)
     use_labels        bool (False: the no-label ablation)
     normalization     {tactile_mean, tactile_std, joints_mean, joints_std, target_mean,
-                       target_std}: tensors (also in the state dict as buffers)
+                       target_std}: tensors (also in the state dict as buffers); {} for a model
+                       without a ``normalization()`` method
     state_dict        the model's parameters and buffers (the normalised adjacency included)
     training          plain dict: data file, lr, batch, betas, eps, seed, epochs, preprocess
                       settings, train/validation trial ids, device, ...
@@ -19,9 +23,12 @@ classes), so it loads with ``weights_only=True``::
     optimizer, rng    for resuming (Adam state; torch and shuffling-generator RNG states)
     project_version, torch_version, created
 
-``load_checkpoint(path, layout, model_name)`` refuses a checkpoint made for another skin layout
-(fingerprint mismatch) or another model name with a :class:`CheckpointError` naming both, and a
-truncated or corrupt file with one naming the file.
+``load_checkpoint(path, layout, model_name)`` rebuilds the model through the registry
+(:mod:`learned_prior.registry`) and refuses a checkpoint made for another skin layout
+(fingerprint mismatch) or another model name with a :class:`CheckpointError` naming both, one
+naming a model that is not registered with one naming it and the registered names (a model of
+a plugin: import the plugin first, :func:`learned_prior.registry.load_plugins`), and a truncated
+or corrupt file with one naming the file.
 """
 
 from __future__ import annotations
@@ -29,13 +36,16 @@ from __future__ import annotations
 import os
 import time
 import warnings
+from importlib.metadata import version
 from pathlib import Path
 from typing import Optional, Tuple
 
 import torch
 
 from learned_prior.demos import JOINT_NAMES, LABEL_NAMES
-from learned_prior.models import ModelConfig, TactileJointModel, build_from_config
+from learned_prior.graph import build_graph
+from learned_prior.models import TactileJointModel
+from learned_prior.registry import build_from_config, config_from_dict, config_to_dict, model_names
 
 FORMAT = "hybrid-ctrl-checkpoint"
 FORMAT_VERSION = 1
@@ -47,8 +57,6 @@ class CheckpointError(ValueError):
 
 def project_version() -> str:
     try:
-        from importlib.metadata import version
-
         return version("hybrid-ctrl")
     except Exception:  # not installed
         return "unknown"
@@ -77,7 +85,7 @@ def _plain(value):
     return value
 
 
-def make_checkpoint(model: TactileJointModel, layout, training: Optional[dict] = None, **progress) -> dict:
+def make_checkpoint(model: torch.nn.Module, layout, training: Optional[dict] = None, **progress) -> dict:
     """The checkpoint dict of ``model`` (see the module docstring); ``progress``: epoch,
     best_val, best_epoch, history, optimizer (a state dict), rng (a dict of tensors)."""
     cfg = model.config
@@ -85,9 +93,10 @@ def make_checkpoint(model: TactileJointModel, layout, training: Optional[dict] =
     if info["num_taxels"] != cfg.num_taxels:
         raise CheckpointError(f"model {cfg.name} has {cfg.num_taxels} nodes but layout {info['name']} "
                               f"has {info['num_taxels']} taxels")
-    out = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": cfg.to_dict(), "layout": info,
+    normalization = model.normalization() if hasattr(model, "normalization") else {}
+    out = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": _plain(config_to_dict(cfg)), "layout": info,
            "joint_names": list(JOINT_NAMES), "label_names": list(LABEL_NAMES), "use_labels": bool(cfg.use_labels),
-           "normalization": model.normalization(),
+           "normalization": normalization,
            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
            "training": _plain(training or {}), "project_version": project_version(),
            "torch_version": str(torch.__version__), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
@@ -98,7 +107,7 @@ def make_checkpoint(model: TactileJointModel, layout, training: Optional[dict] =
     return out
 
 
-def save_checkpoint(path, model: TactileJointModel, layout, training: Optional[dict] = None,
+def save_checkpoint(path, model: torch.nn.Module, layout, training: Optional[dict] = None,
                     **progress) -> Path:
     """Write atomically (temp file beside it, then ``os.replace``)."""
     return write_checkpoint(path, make_checkpoint(model, layout, training, **progress))
@@ -158,32 +167,39 @@ def check_compatible(ckpt: dict, path, layout=None, model_name: Optional[str] = 
                               f"{model_name!r}")
 
 
-def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> TactileJointModel:
+def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu", graph=None) -> torch.nn.Module:
+    """The checkpoint's model, rebuilt through the registry (``graph``: the layout's TaxelGraph,
+    passed to the model's constructor; the stored state dict wins), in eval mode on ``device``."""
+    name = ckpt["model"].get("name")
+    if name not in model_names():
+        plugins = (ckpt.get("training") or {}).get("plugins") or []
+        hint = f" (it was trained with the plugins {', '.join(map(str, plugins))})" if plugins else ""
+        raise CheckpointError(f"{path}: checkpoint holds model {name!r}, which is not registered{hint}; "
+                              f"registered: {', '.join(model_names())}; import the file or module that "
+                              f"registers it first (scenario policy.plugins, hybrid-ctrl train --plugin)")
     try:
-        config = ModelConfig.from_dict(ckpt["model"])
-        model = build_from_config(config)
+        model = build_from_config(config_from_dict(ckpt["model"]), graph)
         model.load_state_dict(ckpt["state_dict"])
     except (RuntimeError, TypeError, KeyError, ValueError) as error:
-        raise CheckpointError(f"{path}: state does not fit model {ckpt['model'].get('name')!r}: "
+        raise CheckpointError(f"{path}: state does not fit model {name!r}: "
                               f"{str(error).splitlines()[0]}") from None
     return model.to(device).eval()
 
 
 def load_checkpoint(path, layout=None, model_name: Optional[str] = None, device="cpu",
-                    check_graph: bool = True) -> Tuple[TactileJointModel, dict]:
+                    check_graph: bool = True) -> Tuple[torch.nn.Module, dict]:
     """(model in eval mode, checkpoint dict). ``layout``: a SkinLayout or a fingerprint.
 
-    With a SkinLayout and ``check_graph``, the stored adjacency is compared with the graph
-    built now; a difference (the graph construction changed since training) is a warning and
-    the stored one is used, so the model computes what it was trained to compute."""
+    With a SkinLayout its taxel graph is built and handed to the model's constructor; with
+    ``check_graph`` it is also compared with the adjacency stored in a GCN checkpoint: a
+    difference (the graph construction changed since training) is a warning and the stored one
+    is used, so the model computes what it was trained to compute."""
     ckpt = read_checkpoint(path)
     check_compatible(ckpt, path, layout, model_name)
-    model = model_from_checkpoint(ckpt, path, device)
-    if check_graph and layout is not None and not isinstance(layout, str) and model.config.gcn:
-        from learned_prior.graph import build_graph
-
-        now = build_graph(layout).normalized
-        if not torch.allclose(now, model.adjacency.cpu(), atol=1e-6):
+    graph = build_graph(layout) if layout is not None and not isinstance(layout, str) else None
+    model = model_from_checkpoint(ckpt, path, device, graph)
+    if check_graph and graph is not None and isinstance(model, TactileJointModel) and model.config.gcn:
+        if not torch.allclose(graph.normalized, model.adjacency.cpu(), atol=1e-6):
             warnings.warn(f"{path}: the taxel graph of {layout.name!r} built now differs from the one stored "
                           f"in the checkpoint; using the stored one", stacklevel=2)
     return model, ckpt

@@ -31,6 +31,11 @@ from typing import Iterable, List, Sequence
 import numpy as np
 import torch
 
+from learned_prior.checkpoint import load_checkpoint
+from learned_prior.demos import load_demos
+from learned_prior.preprocess import PreprocessConfig, preprocess_trial
+from learned_prior.train import layout_from_demos
+
 FINGER_COLOURS = {"index": "tab:blue", "middle": "tab:purple", "ring": "tab:red", "thumb": "tab:green",
                   "palm": "tab:brown"}
 SEGMENT_MARKERS = {"DP": "D", "MP": "v", "PP2": "^", "PP1": "o", "palm": "x"}
@@ -94,8 +99,6 @@ def separation(coords: np.ndarray, groups: Sequence[str]) -> float:
 
 def final_posture_tactile(trials, last_steps: int = 45, preprocess=None) -> List[np.ndarray]:
     """Per trial, the tactile of the last ``last_steps`` preprocessed steps: (last_steps, N, 3)."""
-    from learned_prior.preprocess import PreprocessConfig, preprocess_trial
-
     cfg = preprocess or PreprocessConfig()
     out = []
     for trial in trials:
@@ -105,7 +108,7 @@ def final_posture_tactile(trials, last_steps: int = 45, preprocess=None) -> List
 
 
 def plot_pca(coords: np.ndarray, fingers: Sequence[str], segments: Sequence[str], path, title: str = "") -> Path:
-    import matplotlib
+    import matplotlib  # heavy, and only the plot needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -137,15 +140,10 @@ def analyze(checkpoint, data, out, last_steps: int = 45, trials: str = "train", 
 
     ``trials``: "train" (the checkpoint's training trials found in the file; all trials when
     the checkpoint records none), "validation", or "all". Writes out/pca.png, out/pca.json."""
-    from learned_prior.checkpoint import load_checkpoint
-    from learned_prior.demos import load_demos
-    from learned_prior.preprocess import PreprocessConfig
-    from learned_prior.train import layout_from_demos
-
     demos = load_demos(data)
     layout = layout_from_demos(demos)
     model, ckpt = load_checkpoint(checkpoint, layout)
-    if not model.config.gcn:
+    if not getattr(model.config, "gcn", ()):
         raise ValueError(f"{checkpoint}: {model.config.name} has no graph layers to analyse")
     training = ckpt.get("training") or {}
     pre = training.get("preprocess") or {}

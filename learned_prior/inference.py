@@ -1,6 +1,11 @@
 r"""``InferencePlan``: a :class:`~learned_prior.models.TactileJointModel`'s forward with its
 normalisation folded into the weights, for the policy's batch-1 tick.
 
+It serves the GCN family: TactileJointModels whose graph layers are
+:class:`~learned_prior.models.DenseGCNConv` (``conv: GCNConv``, the default) and the MLP
+(model-iv); :meth:`InferencePlan.supports` says which. Other models (another graph
+convolution, a user's model) run their own forward.
+
 A plan is a **snapshot**: it copies the model's weights, normalisation buffers and
 propagation adjacency when it is built and never reads the model again; build a new plan after
 the weights change (training, ``load_state_dict``, ``set_normalization``). ``plan(tactile,
@@ -33,19 +38,8 @@ bias; ReLUs run in place. The adjacency is the one the model multiplies by under
 CSR with int32 indices on a CPU, dense elsewhere). For B > 1 the graph layers hold the rows
 node-major, (node, sample), so one product with :math:`\hat A` on the (N, B C) view covers every
 sample (the trick of ``_propagate_sparse``); at B = 1 no reshaping is done at all. The per-node
-reduction and the FC layers use ``F.linear`` with the (out, in) weights of ``nn.Linear``, faster
-at batch 1 than ``addmm`` with a contiguous transposed copy (the 112 -> 8 reduction 37 vs 66 us,
-the first FC layer 177 vs 204 us p50, one thread).
-
-Measured (gcn-compact, batch 1, ``taskset -c 1`` on a shared 2-core VM, p50 ms): the plan takes
-0.6-0.7x the model's forward: 0.87-0.90 vs 1.30 (one thread, quiet), 1.28 vs 1.90 (one thread,
-loaded, interleaved), 1.82 vs 2.66 (two threads on the one core, interleaved). At one thread its
-time goes to the graph-layer transforms (~40 %), the six CSR products (~20 %: 12-49 us each,
-mostly fixed cost), the first FC layer's matrix-vector product (~20 %), the reduction, the ReLUs
-and the rest. Tried and not kept: ``out=`` buffers preallocated for every product and a
-preallocated FC input instead of ``torch.cat`` (no faster); transform-first for C_in = C_out
-(3-5 % slower: the bias not fused); COO, int64-index CSR and ``index_add_`` propagation
-(1.1-6x the int32 CSR product's time).
+reduction and the FC layers use ``F.linear`` with the (out, in) weights of ``nn.Linear`` (at
+batch 1 faster than ``addmm`` with a contiguous transposed copy).
 """
 
 from __future__ import annotations
@@ -61,7 +55,15 @@ from learned_prior.models import TactileJointModel
 class InferencePlan:
     """``model``'s forward (eval mode) from a snapshot of its weights; see the module docstring."""
 
+    @staticmethod
+    def supports(model: torch.nn.Module) -> bool:
+        """True for a TactileJointModel with DenseGCNConv graph layers, or none (the MLP)."""
+        return isinstance(model, TactileJointModel) and model.config.dense_gcn
+
     def __init__(self, model: TactileJointModel):
+        if not self.supports(model):
+            raise ValueError(f"an InferencePlan serves TactileJointModels with GCNConv layers, not "
+                             f"{type(model).__name__} {getattr(model.config, 'name', '')!r}")
         if model.training:
             raise ValueError("build an InferencePlan from a model in eval mode")
         cfg = model.config

@@ -32,19 +32,23 @@ paper-384 layout the FC input is therefore 384 x 112 + 16 + 6 = 43,030 (models I
 weights (1.38 GB in fp32) and model I 352 M parameters in all. Sizes follow the layout's N
 (xela-368: 368 x 112 + 22).
 
-**Graph layer.** :class:`DenseGCNConv` is PyG's ``GCNConv`` computed with a normalised
-adjacency matrix, ``A_hat @ (X @ W^T) + b``, batched over (B, N, C); it equals PyG's output to
-1e-5 (tested). ``A_hat`` is kept dense (the ``adjacency`` buffer, what training
-differentiates through); when autograd is off on a CPU (``torch.inference_mode()`` or
-``torch.no_grad()``: validation; the policy's tick runs the same CSR products through
-:class:`learned_prior.inference.InferencePlan`) the layers multiply by the same matrix in
-CSR form instead (1,750 non-zeros of 147,456 at N = 384; built from the buffer and cached),
-the same sums over each node's neighbours without the zeros (equal to the dense result in
-float32 in the checks made). Each CSR product is about 8x faster than the dense 384 x 384 one;
-the six layers at batch 1 take about half the time (0.64 vs 1.17 ms p50 on two loaded cores,
-``python benchmarks/policy.py``), what is left being mostly the ``X @ W^T`` transforms (26
-MFLOP). PyG's scatter-based message passing was slower than the dense form here (six layers,
-batch 1: 2.06 vs 0.83 ms on two quiet cores).
+**Graph layers.** ``conv`` names the graph convolution of every graph layer.
+``"GCNConv"`` (the default) with no ``conv_options`` is :class:`DenseGCNConv`: PyG's ``GCNConv``
+computed with a normalised adjacency matrix, ``A_hat @ (X @ W^T) + b``, batched over (B, N, C);
+it equals PyG's output to 1e-5 (tested). ``A_hat`` is kept dense (the ``adjacency`` buffer, what
+training differentiates through); when autograd is off on a CPU (``torch.inference_mode()`` or
+``torch.no_grad()``: validation) the layers multiply by the same matrix in CSR form instead
+(1,750 non-zeros of 147,456 at N = 384; built from the buffer and cached), the same sums over
+each node's neighbours without the zeros (equal to the dense result in float32 in the checks
+made); the policy's tick runs these models through
+:class:`learned_prior.inference.InferencePlan`. Any other name, or ``GCNConv`` with options, is
+a ``torch_geometric.nn`` convolution taking ``(x, edge_index)``, built as
+``Conv(C_in, C_out, **conv_options)`` (e.g. ``GraphConv``, ``ChebConv`` with ``{K: 3}``,
+``GATConv``, ``SAGEConv``; :mod:`learned_prior.pyg_layers`) over the edges of the same
+``adjacency`` buffer (its non-zero off-diagonal entries, so a checkpoint's stored graph is the
+one used) with PyG's own normalisation; a batch runs as one disjoint union of B copies of the
+graph. The ReLU after each layer and everything after the graph layers are the same for every
+``conv``.
 
 **Normalisation.** Inputs and the target are standardised inside the model with buffers
 (``tactile_mean/std`` per channel (3,), ``joints_mean/std`` and ``target_mean/std`` per joint
@@ -54,32 +58,41 @@ the state dict; labels (0/1) pass unchanged. ``forward`` returns radians;
 Standard deviations are floored (tactile 1e-3 N, joints 1e-3 rad) so a channel that never
 moved in the training data does not blow up at run time.
 
-The registry :data:`MODELS` maps names to :class:`ModelConfig`; :func:`build_model` builds
-one for a layout; :func:`count_parameters` counts a config's parameters without allocating it
-(model I would take 1.4 GB); :func:`describe_models` is the plain-data summary for
-``hybrid-ctrl info``.
+:data:`MODELS` holds the presets above by name (registered under the same names in
+:mod:`learned_prior.registry`, which builds any registered model); :func:`build_model` builds
+a preset for a layout; :func:`count_parameters` counts a config's parameters without
+allocating it (model I would take 1.4 GB); :func:`describe_models` is the plain-data summary
+for ``hybrid-ctrl info``. :class:`NormalizedModel` is the normalisation buffers and
+``set_normalization`` for any policy model to build on.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Dict, Optional, Sequence, Tuple
 
 import torch
 from torch import nn
+
+from learned_prior.graph import build_graph
+from plant.skin_layout import load_layout
 
 NUM_JOINTS = 16
 NUM_LABELS = 6
 TACTILE_CHANNELS = 3
 HORIZON = 10  # steps of 10 ms ahead
 STD_FLOOR = {"tactile": 1e-3, "joints": 1e-3, "target": 1e-3}
+DEFAULT_CONV = "GCNConv"
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """One architecture. ``gcn`` empty -> an MLP on the raw tactile values."""
+    """One architecture. ``gcn`` empty -> an MLP on the raw tactile values.
+
+    ``conv``: the graph convolution by name (see the module docstring); ``conv_options``:
+    keyword arguments of that convolution's constructor (e.g. ``{"K": 3}`` for ``ChebConv``)."""
 
     name: str
     gcn: Tuple[int, ...] = ()
@@ -92,10 +105,17 @@ class ModelConfig:
     num_labels: int = NUM_LABELS
     horizon: int = HORIZON
     description: str = ""
+    conv: str = DEFAULT_CONV
+    conv_options: Dict[str, object] = field(default_factory=dict, hash=False)
 
     @property
     def kind(self) -> str:
         return "gcn" if self.gcn else "mlp"
+
+    @property
+    def dense_gcn(self) -> bool:
+        """True when the graph layers are :class:`DenseGCNConv` (``GCNConv`` without options)."""
+        return self.conv == DEFAULT_CONV and not self.conv_options
 
     @property
     def node_features(self) -> int:
@@ -119,6 +139,7 @@ class ModelConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         d = {k: v for k, v in d.items() if k in known}
         d["gcn"], d["fc"] = tuple(int(x) for x in d.get("gcn", ())), tuple(int(x) for x in d.get("fc", ()))
+        d["conv_options"] = dict(d.get("conv_options") or {})
         return cls(**d)
 
 
@@ -206,6 +227,19 @@ def _propagate_sparse(adj: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     return out.reshape(n, b, c).transpose(0, 1)
 
 
+def graph_layer(conv: str, in_channels: int, out_channels: int, options: Optional[dict] = None) -> nn.Module:
+    """One graph layer C_in -> C_out: :class:`DenseGCNConv` for ``GCNConv`` without options,
+    else the ``torch_geometric.nn`` convolution ``conv`` (:class:`learned_prior.pyg_layers.PygGraphLayer`).
+
+    The first takes ``(x, A_hat)``, the second ``(x, edge_index)``."""
+    if conv == DEFAULT_CONV and not options:
+        return DenseGCNConv(in_channels, out_channels)
+    # torch_geometric takes seconds to import: only a model with such layers needs it
+    from learned_prior.pyg_layers import PygGraphLayer
+
+    return PygGraphLayer(conv, in_channels, out_channels, **(options or {}))
+
+
 def _mlp(sizes: Sequence[int]) -> nn.Sequential:
     """Linear layers through ``sizes``, ReLU after every one but the last."""
     layers = []
@@ -219,35 +253,20 @@ def _mlp(sizes: Sequence[int]) -> nn.Sequential:
 # ----------------------------------------------------------------------------- models
 
 
-class TactileJointModel(nn.Module):
-    """A GCN (``config.gcn`` non-empty) or MLP from (tactile, joints, labels) to joints ahead.
+class NormalizedModel(nn.Module):
+    """Input and target standardisation with buffers, for any policy model to build on.
 
-    Shapes: tactile (B, N, 3) newtons (s1, s2, f_n per taxel), joints (B, 16) rad,
-    labels (B, 6) 0/1 (ignored with ``use_labels=False``); output (B, 16) rad."""
+    Buffers ``tactile_mean/std`` (C,), ``joints_mean/std`` and ``target_mean/std`` (J,), mean 0
+    and std 1 until :meth:`set_normalization` sets them from the training split (the training
+    entry point calls it before the first step); they are in the state dict, hence in every
+    checkpoint. A subclass standardises its inputs with them and maps its standardised
+    prediction back to radians with ``target_std`` and ``target_mean``."""
 
-    def __init__(self, config: ModelConfig, adjacency: Optional[torch.Tensor] = None):
+    def __init__(self, tactile_channels: int = TACTILE_CHANNELS, num_joints: int = NUM_JOINTS):
         super().__init__()
-        self.config = config
-        n = config.num_taxels
-        if config.gcn:
-            if adjacency is None:  # placeholder, e.g. filled by load_state_dict
-                adjacency = torch.zeros(n, n)
-            if tuple(adjacency.shape) != (n, n):
-                raise ValueError(f"adjacency is {tuple(adjacency.shape)}, expected ({n}, {n})")
-            self.register_buffer("adjacency", adjacency.detach().clone().float())
-            channels = (config.in_channels,) + tuple(config.gcn)
-            self.convs = nn.ModuleList(DenseGCNConv(a, b) for a, b in zip(channels, channels[1:]))
-            self.reduce = nn.Linear(config.gcn[-1], config.node_reduction) if config.node_reduction else None
-        else:
-            self.convs = nn.ModuleList()
-            self.reduce = None
-        self.head = _mlp((config.head_inputs,) + tuple(config.fc) + (config.num_joints,))
-        j = config.num_joints
-        for name, size in (("tactile", config.in_channels), ("joints", j), ("target", j)):
+        for name, size in (("tactile", tactile_channels), ("joints", num_joints), ("target", num_joints)):
             self.register_buffer(f"{name}_mean", torch.zeros(size))
             self.register_buffer(f"{name}_std", torch.ones(size))
-
-    # normalisation -------------------------------------------------------------------------
 
     @torch.no_grad()
     def set_normalization(self, tactile: torch.Tensor, joints: torch.Tensor, target: torch.Tensor) -> dict:
@@ -261,6 +280,35 @@ class TactileJointModel(nn.Module):
         return {f"{k}_{s}": getattr(self, f"{k}_{s}").detach().cpu().clone()
                 for k in ("tactile", "joints", "target") for s in ("mean", "std")}
 
+
+class TactileJointModel(NormalizedModel):
+    """A GCN (``config.gcn`` non-empty) or MLP from (tactile, joints, labels) to joints ahead.
+
+    ``graph``: the layout's :class:`~learned_prior.graph.TaxelGraph` or its normalised adjacency
+    (N, N); None leaves a zero placeholder (``load_state_dict`` fills it). Shapes: tactile
+    (B, N, 3) newtons (s1, s2, f_n per taxel), joints (B, 16) rad, labels (B, 6) 0/1 (ignored
+    with ``use_labels=False``); output (B, 16) rad."""
+
+    def __init__(self, config: ModelConfig, graph=None):
+        super().__init__(config.in_channels, config.num_joints)
+        self.config = config
+        n = config.num_taxels
+        if config.gcn:
+            adjacency = getattr(graph, "normalized", graph)  # a TaxelGraph or its A_hat
+            if adjacency is None:  # placeholder, e.g. filled by load_state_dict
+                adjacency = torch.zeros(n, n)
+            if tuple(adjacency.shape) != (n, n):
+                raise ValueError(f"adjacency is {tuple(adjacency.shape)}, expected ({n}, {n})")
+            self.register_buffer("adjacency", adjacency.detach().clone().float())
+            channels = (config.in_channels,) + tuple(config.gcn)
+            self.convs = nn.ModuleList(graph_layer(config.conv, a, b, config.conv_options)
+                                       for a, b in zip(channels, channels[1:]))
+            self.reduce = nn.Linear(config.gcn[-1], config.node_reduction) if config.node_reduction else None
+        else:
+            self.convs = nn.ModuleList()
+            self.reduce = None
+        self.head = _mlp((config.head_inputs,) + tuple(config.fc) + (config.num_joints,))
+
     # forward -------------------------------------------------------------------------------
 
     def node_features(self, tactile: torch.Tensor, layer: int = -1) -> torch.Tensor:
@@ -270,10 +318,10 @@ class TactileJointModel(nn.Module):
         if not self.config.gcn:
             raise ValueError(f"{self.config.name} has no graph layers")
         stop = range(len(self.convs))[layer] + 1
-        adjacency = self.propagation_adjacency()
+        graph = self.propagation_adjacency() if self.config.dense_gcn else self.edge_index()
         h = (tactile - self.tactile_mean) / self.tactile_std
         for conv in self.convs[:stop]:
-            h = torch.relu(conv(h, adjacency))
+            h = torch.relu(conv(h, graph))
         return h
 
     def propagation_adjacency(self) -> torch.Tensor:
@@ -284,27 +332,30 @@ class TactileJointModel(nn.Module):
         to (``load_state_dict``); a buffer made under ``inference_mode`` (it has no version
         counter) is used dense. The cache is not part of the state dict, a copy or a pickle."""
         adj = self.adjacency
-        if torch.is_grad_enabled() or adj.device.type != "cpu" or adj.layout != torch.strided:
+        if (torch.is_grad_enabled() or adj.device.type != "cpu" or adj.layout != torch.strided
+                or adj.is_inference()):
             return adj
-        try:
-            version = adj._version
-        except RuntimeError:  # an inference tensor
-            return adj
-        cache = self.__dict__.get("_csr_cache")
-        if cache is None or cache[0] is not adj or cache[1] != version:
-            with warnings.catch_warnings():  # "sparse CSR tensor support is in beta state"
-                warnings.simplefilter("ignore", UserWarning)
-                csr = adj.detach().to_sparse_csr()
-                if adj.numel() < 2**31:  # int32 indices: what MKL takes, no conversion per product
-                    csr = torch.sparse_csr_tensor(csr.crow_indices().int(), csr.col_indices().int(),
-                                                  csr.values(), tuple(adj.shape))
-                cache = (adj, version, csr)
-            self.__dict__["_csr_cache"] = cache
-        return cache[2]
+        return self._derived("csr", _csr)
+
+    def edge_index(self) -> torch.Tensor:
+        """The graph's edges (2, E) int64, both directions, no self loops: the non-zero
+        off-diagonal entries of the ``adjacency`` buffer (cached as the CSR copy is)."""
+        return self._derived("edge_index", _edge_index)
+
+    def _derived(self, key: str, build):
+        """``build(adjacency)``, cached until the buffer is replaced, moved, cast or written to."""
+        adj = self.adjacency
+        if adj.is_inference():  # no version counter to key a cache on
+            return build(adj)
+        cache = self.__dict__.setdefault("_derived_cache", {})
+        hit = cache.get(key)
+        if hit is None or hit[0] is not adj or hit[1] != adj._version:
+            hit = cache[key] = (adj, adj._version, build(adj))
+        return hit[2]
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        state.pop("_csr_cache", None)  # derived; a CSR tensor does not deep-copy
+        state.pop("_derived_cache", None)  # derived; a CSR tensor does not deep-copy
         return state
 
     def forward_normalized(self, tactile: torch.Tensor, joints: torch.Tensor,
@@ -332,6 +383,24 @@ class TactileJointModel(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
+def _csr(adj: torch.Tensor) -> torch.Tensor:
+    """``adj`` as a sparse CSR tensor, with int32 indices where they fit (what MKL takes, no
+    conversion per product)."""
+    with warnings.catch_warnings():  # "sparse CSR tensor support is in beta state"
+        warnings.simplefilter("ignore", UserWarning)
+        csr = adj.detach().to_sparse_csr()
+        if adj.numel() < 2**31:
+            csr = torch.sparse_csr_tensor(csr.crow_indices().int(), csr.col_indices().int(),
+                                          csr.values(), tuple(adj.shape))
+    return csr
+
+
+def _edge_index(adj: torch.Tensor) -> torch.Tensor:
+    linked = adj.detach() != 0
+    linked.fill_diagonal_(False)
+    return linked.nonzero().t().contiguous()
+
+
 def normalization_stats(tactile, joints, target) -> Dict[str, torch.Tensor]:
     """Means and floored standard deviations (see the module docstring), float32."""
     tactile = torch.as_tensor(tactile, dtype=torch.float64).reshape(-1, TACTILE_CHANNELS)
@@ -349,7 +418,8 @@ def normalization_stats(tactile, joints, target) -> Dict[str, torch.Tensor]:
 
 def build_from_config(config: ModelConfig, adjacency: Optional[torch.Tensor] = None,
                       device=None) -> TactileJointModel:
-    """A model for ``config``; ``device="meta"`` allocates nothing (shapes only)."""
+    """A model for ``config``; ``device="meta"`` allocates nothing (shapes only; ``GCNConv``
+    layers only)."""
     if device is not None and torch.device(device).type == "meta":
         with torch.device("meta"):
             return TactileJointModel(config, None if adjacency is None else adjacency.to("meta"))
@@ -361,9 +431,8 @@ def build_model(name: str, layout, use_labels: bool = True, device=None, graph=N
                 **overrides) -> TactileJointModel:
     """Model ``name`` for a skin layout (its taxel graph built here unless ``graph`` is given).
 
-    ``overrides`` replace config fields (e.g. ``fc=(64, 32)`` for a shrunken test model)."""
-    from learned_prior.graph import build_graph
-
+    ``overrides`` replace config fields (e.g. ``fc=(64, 32)`` for a shrunken test model, or
+    ``conv="GraphConv"``). Any registered model: :func:`learned_prior.registry.build_model`."""
     config = model_config(name, layout.num_taxels, use_labels, **overrides)
     adjacency = None
     if config.gcn:
@@ -373,9 +442,14 @@ def build_model(name: str, layout, use_labels: bool = True, device=None, graph=N
 
 
 def count_parameters(config: ModelConfig) -> Dict[str, int]:
-    """Parameters per part and in total, from the config alone (nothing allocated)."""
+    """Parameters per part and in total, from the config alone (nothing allocated but the
+    graph layers of a ``conv`` other than plain ``GCNConv``, which are small)."""
     channels = (config.in_channels,) + tuple(config.gcn)
-    gcn = sum(a * b + b for a, b in zip(channels, channels[1:]))
+    if config.dense_gcn:
+        gcn = sum(a * b + b for a, b in zip(channels, channels[1:]))
+    else:
+        gcn = sum(p.numel() for a, b in zip(channels, channels[1:])
+                  for p in graph_layer(config.conv, a, b, config.conv_options).parameters())
     reduce = (config.gcn[-1] * config.node_reduction + config.node_reduction) if config.gcn and config.node_reduction else 0
     sizes = (config.head_inputs,) + tuple(config.fc) + (config.num_joints,)
     layers = [a * b + b for a, b in zip(sizes, sizes[1:])]
@@ -384,16 +458,12 @@ def count_parameters(config: ModelConfig) -> Dict[str, int]:
 
 
 def describe_models(layout=None, num_taxels: Optional[int] = None) -> dict:
-    """Plain data for ``hybrid-ctrl info``: every registered model's sizes and parameter
+    """Plain data for ``hybrid-ctrl info``: every preset's (:data:`MODELS`) sizes and parameter
     counts (with and without labels) for a layout (default paper-384), and the graph summary."""
     graph = None
     if layout is None and num_taxels is None:
-        from plant.skin_layout import load_layout
-
         layout = load_layout("paper-384")
     if layout is not None:
-        from learned_prior.graph import build_graph
-
         num_taxels = layout.num_taxels
         graph = build_graph(layout).summary()
         graph.pop("patch_links", None)

@@ -8,12 +8,10 @@ reduction; the flattened node features, joints and labels concatenated; the FC l
 matrix-vector products. Equal to the torch plan to float32 rounding
 (``tests/learned_prior/test_numpy_inference.py``).
 
-Why: at batch 1 the work per operation is small (a 384 x 112 x 112 product is ~60 us on two
-threads) and torch's per-call dispatch (~5-10 us for each of ~40 calls) is a large part of a
-pass; numpy's is ~1 us. numpy's matrix-vector product (OpenBLAS) also reads a large weight
-matrix faster than torch's. ``benchmarks/policy.py``, one run on the 2-core VM, batch-1 p50 / p99
-ms: gcn-compact 0.54 / 0.64 against the torch plan's 0.69 / 0.79 (2 threads), 0.73 / 0.78
-against 0.83 / 0.89 (1 thread); model-i 54.3 / 57.2 against 62.3 / 64.8.
+Why: at batch 1 the work per operation is small and torch's per-call dispatch (for each of
+about 40 calls) is a large part of a pass, numpy's a small one; numpy's matrix-vector product
+(OpenBLAS) also reads a large weight matrix faster than torch's (``benchmarks/policy.py``
+measures both).
 
 Threads: numpy's BLAS keeps its own thread pool beside torch's. :func:`set_blas_threads` sets
 it (through ``threadpoolctl``) the way ``torch.set_num_threads`` sets torch's; the scenario's
@@ -27,14 +25,13 @@ from typing import List, Optional, Tuple
 import numpy as np
 import scipy.sparse as sp
 import torch
+from threadpoolctl import threadpool_limits
 
 from learned_prior.inference import InferencePlan
 
 
 def set_blas_threads(threads: int) -> None:
     """numpy's BLAS threads, process-wide (``threadpoolctl``); ``threads`` >= 1."""
-    from threadpoolctl import threadpool_limits
-
     threadpool_limits(limits=int(threads), user_api="blas")
 
 
@@ -47,11 +44,10 @@ class NumpyPlan:
 
     Every intermediate lives in a buffer made once; the biases are stored tiled to their
     layer's (N, C) and each ReLU is ``np.maximum`` against a same-shaped zero array: numpy's
-    vectorised loop for two contiguous operands (a 384 x 112 bias add and ReLU ~10 us together
-    against ~32 us with a broadcast bias row and a scalar 0). The buffers make a plan serve one
-    call at a time; the result is a fresh array. (torch's in-place ops on ``from_numpy`` views
-    were faster alone but 40x slower in the pass: torch's OpenMP threads and OpenBLAS's threads
-    waited on each other.)
+    vectorised loop for two contiguous operands, faster than a broadcast bias row and a scalar
+    0. The buffers make a plan serve one call at a time; the result is a fresh array. numpy
+    does the element-wise work too: torch's in-place ops on ``from_numpy`` views would make
+    torch's OpenMP threads and OpenBLAS's threads wait on each other.
     """
 
     def __init__(self, plan: InferencePlan):

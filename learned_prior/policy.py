@@ -1,4 +1,5 @@
-"""``GcnPolicy``: the learned prior as a Drake LeafSystem.
+"""``PolicySystem`` (also named ``GcnPolicy``): the learned prior as a Drake LeafSystem, for any
+registered policy model (:mod:`learned_prior.registry`).
 
 Input ports (vector-valued):
 
@@ -14,13 +15,15 @@ Output ports (both read the discrete state, so neither depends directly on an in
   2 ``updates`` (ticks that ran the network).
 
 A periodic discrete update every ``control_period`` (10 ms, the rate the demonstrations were
-recorded and resampled at) runs one forward pass under ``torch.inference_mode()`` with the
-model's one fixed taxel graph (its normalised adjacency is a buffer of the model), through an
+recorded and resampled at) runs one batch-1 forward pass under ``torch.inference_mode()``. A
+model of the GCN family (:meth:`learned_prior.inference.InferencePlan.supports`:
+TactileJointModel with ``GCNConv`` layers, or the MLP) runs through an
 :class:`~learned_prior.inference.InferencePlan` built once in ``__init__`` (the model's forward
-with the normalisation folded into the weights, equal to it to float32 rounding), run on a CPU by
-a :class:`~learned_prior.numpy_inference.NumpyPlan` (the same plan with numpy: at batch 1 torch's
-per-call dispatch is a large part of a pass). The plan is a snapshot: changing ``policy.model``
-afterwards does not change the predictions; build a new GcnPolicy instead. The
+with the normalisation folded into the weights, equal to it to float32 rounding), on a CPU in
+float32 by a :class:`~learned_prior.numpy_inference.NumpyPlan` (the same plan with numpy: at
+batch 1 torch's per-call dispatch is a large part of a pass); the plan is a snapshot: changing
+``policy.model`` afterwards does not change the predictions; build a new PolicySystem instead.
+Any other model runs its own ``forward`` on (1, N, 3), (1, 16), (1, 6). The
 network predicts the joint vector 10 steps (0.1 s) ahead (the paper's training target); the
 policy outputs that prediction *directly* as the joint target, as the paper drove the hand
 with it: with the hand's PD gains the measured joints lag the target, which is what a target
@@ -31,7 +34,9 @@ clips and rate-limits whatever comes out.
 Any non-finite input (q, tactile or labels) or output holds the last proposal (``held``).
 At initialisation the proposal is the prediction for the initial inputs, or the measured q
 when those are not finite, or zeros. The network and its inference state are not in the
-Context: one GcnPolicy serves one simulation at a time.
+Context: one PolicySystem serves one simulation at a time.
+
+:func:`policy_system` builds one from a scenario's :class:`~learned_prior.config.PolicyConfig`.
 """
 
 from __future__ import annotations
@@ -43,19 +48,23 @@ import numpy as np
 import torch
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from learned_prior.checkpoint import load_checkpoint
+from learned_prior.config import DEFAULT_CHECKPOINT, PolicyConfig, policy_checkpoint  # noqa: F401 (DEFAULT_CHECKPOINT: re-exported)
 from learned_prior.inference import InferencePlan
-from learned_prior.numpy_inference import NumpyPlan
+from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
+from learned_prior.registry import load_plugins
 
 NJ = 16
-DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "gcn-compact.pt"  # the shipped policy (package data)
 STATUS_HELD, STATUS_HOLDS, STATUS_UPDATES = 0, 1, 2
 STATUS_SIZE = 3
 
 
-class GcnPolicy(LeafSystem):
-    """Proposes joint targets from touch, joint angles and property labels."""
+class PolicySystem(LeafSystem):
+    """Proposes joint targets from touch, joint angles and property labels with any registered
+    policy model (see the module docstring); ``model_or_checkpoint``: a model or a checkpoint
+    file (its model rebuilt through :mod:`learned_prior.registry`: import plugins first)."""
 
-    def __init__(self, model_or_checkpoint: Union[str, "torch.nn.Module"], layout, control_period: float = 0.01,
+    def __init__(self, model_or_checkpoint: Union[str, Path, torch.nn.Module], layout, control_period: float = 0.01,
                  blend: float = 1.0, device: str = "cpu", model_name: Optional[str] = None):
         super().__init__()
         if isinstance(model_or_checkpoint, torch.nn.Module):
@@ -65,16 +74,20 @@ class GcnPolicy(LeafSystem):
                                  f"{layout.name} has {layout.num_taxels} taxels")
             self.checkpoint = None
         else:
-            from learned_prior.checkpoint import load_checkpoint
-
             model, self.checkpoint = load_checkpoint(model_or_checkpoint, layout, model_name, device)
         if not 0.0 < blend <= 1.0:
             raise ValueError(f"blend must be in (0, 1], got {blend}")
         self.model = model.to(device).eval()
-        self._plan = InferencePlan(self.model)  # a snapshot: the model must not change after this
         self.device = torch.device(device)
-        cpu32 = self.device.type == "cpu" and self.model.tactile_mean.dtype == torch.float32
-        self._numpy_plan = NumpyPlan(self._plan) if cpu32 else None  # batch 1 on a CPU: numpy
+        self._dtype = next((t.dtype for t in self.model.state_dict().values() if t.is_floating_point()),
+                           torch.float32)
+        # the GCN family: a snapshot with the normalisation folded in (the model must not change after this)
+        self._plan = InferencePlan(self.model) if InferencePlan.supports(self.model) else None
+        cpu32 = self.device.type == "cpu" and self._dtype == torch.float32
+        self._numpy_plan = NumpyPlan(self._plan) if self._plan is not None and cpu32 else None  # batch 1 on a CPU
+        self._forward = self._plan if self._plan is not None else self.model
+        # what runs a tick: "numpy-plan", "plan" (the torch InferencePlan) or "model" (its forward)
+        self.backend = "numpy-plan" if self._numpy_plan is not None else "plan" if self._plan is not None else "model"
         self.layout = layout
         self.control_period = float(control_period)
         self.blend = float(blend)
@@ -100,7 +113,7 @@ class GcnPolicy(LeafSystem):
             t = torch.as_tensor(np.asarray(tactile, np.float32).reshape(1, self._n, 3), device=self.device)
             j = torch.as_tensor(np.asarray(q, np.float32).reshape(1, NJ), device=self.device)
             l = torch.as_tensor(np.asarray(labels, np.float32).reshape(1, 6), device=self.device)
-            return self._plan(t, j, l)[0].double().cpu().numpy()
+            return self._forward(t.to(self._dtype), j.to(self._dtype), l.to(self._dtype))[0].double().cpu().numpy()
 
     def _inputs(self, context):
         return (self._state.Eval(context)[:NJ], self._tactile.Eval(context), self._labels.Eval(context))
@@ -133,3 +146,16 @@ class GcnPolicy(LeafSystem):
         status[STATUS_HOLDS] += float(held)
         discrete_state.get_mutable_vector(self._proposal_index).SetFromVector(proposal)
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)
+
+
+GcnPolicy = PolicySystem  # the name the GCN-only policy had
+
+
+def policy_system(config: PolicyConfig, layout, control_period: float = 0.01) -> PolicySystem:
+    """The policy a scenario's ``policy:`` describes: its plugins imported, torch's and numpy's
+    BLAS threads set (``threads`` > 0), its checkpoint (or the shipped one) loaded."""
+    load_plugins(config.plugins)
+    if config.threads > 0:
+        torch.set_num_threads(int(config.threads))
+        set_blas_threads(int(config.threads))
+    return PolicySystem(str(policy_checkpoint(config)), layout, control_period, blend=config.blend)

@@ -1,18 +1,22 @@
 """Training: the paper's settings (Sec. IV-B) where they fit, resumable and seeded.
 
 ``train(TrainConfig(model=..., data="demos.h5", epochs=N, out=DIR))`` or
-``hybrid-ctrl train --model NAME --data demos.h5 --epochs N --out DIR``:
+``hybrid-ctrl train --model NAME --data demos.h5 --epochs N --out DIR``; ``model`` is any
+registered name (:mod:`learned_prior.registry`), a user's model registered by a file or module
+in ``TrainConfig.plugins`` (``--plugin``), imported first:
 
 1. reads the demonstrations (``learned_prior.demos``), rebuilds their skin layout from the
    YAML stored in the file (so a user's layout needs no file of its own) and preprocesses them
    (``learned_prior.preprocess``: trim, smooth, resample to 330 steps, target 10 steps ahead,
    70/30 split *by trial*);
-2. builds the model for that layout, sets its input/target normalisation from the
-   *training* split (stored in the model's buffers, hence in every checkpoint);
+2. builds the model for that layout (``model_overrides`` replace config fields, e.g.
+   ``{"conv": "GraphConv"}``) and calls its ``set_normalization`` with the *training* split
+   (the built-in models keep the statistics in buffers, hence in every checkpoint);
 3. trains with Adam (lr 1e-5, betas 0.9/0.999, eps 1e-8 as the paper), batch 100 (training
    and validation), shuffled by a seeded generator, on the MSE between the predicted and the
    recorded joint vector 10 steps ahead, both standardised per joint with the training
-   split's statistics (a per-joint weighted MSE in rad; the rad RMSE is reported too);
+   split's statistics, ``mean(((model(t, j, l) - target) / target_std)^2)`` (a per-joint
+   weighted MSE in rad; the rad RMSE is reported too);
 4. after every epoch writes ``metrics.csv`` (epoch, train_loss, val_loss, val_rmse_rad,
    lr, seconds; TensorBoard scalars too when the ``tensorboard`` package is installed),
    ``last.pt`` (model, Adam state, epoch, RNG states, history) and, when the validation loss
@@ -22,11 +26,10 @@
 setting and skin layout, or an error) and runs the remaining epochs, restoring the optimizer,
 the RNG states and the best-so-far, so an interrupted run continues as if it had not stopped.
 
-**On a CPU the paper's lr does not converge in reach.** The paper trained 5,000 epochs at
-lr 1e-5 on a V100. Model I's first FC layer alone makes an epoch about 4 min on these 2-core
-machines before the backward pass; gcn-compact takes about 0.46 s per batch of 100 (85 s per
-epoch of 18,410 samples). For a CPU run use gcn-compact with ``--lr 1e-3`` and tens of epochs;
-``--device auto`` (the default) uses CUDA when present.
+**On a CPU the paper's lr does not converge in reach**: the paper trained 5,000 epochs at
+lr 1e-5 on a V100, and model I's first FC layer alone makes a CPU epoch slow. For a CPU run use
+gcn-compact with ``--lr 1e-3`` and tens of epochs; ``--device auto`` (the default) uses CUDA
+when present.
 """
 
 from __future__ import annotations
@@ -43,10 +46,15 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
+from plant.config import parse_yaml
+from plant.skin_layout import load_layout, parse_layout
 from learned_prior.checkpoint import CheckpointError, layout_info, make_checkpoint, read_checkpoint, write_checkpoint
-from learned_prior.models import MODELS, TactileJointModel, build_model
+from learned_prior.demos import load_demos, trial_id
+from learned_prior.models import STD_FLOOR
 from learned_prior.preprocess import PreprocessConfig, Samples, Split, build_split
+from learned_prior.registry import build_model, load_plugins, registered
 
 CSV_FIELDS = ("epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds")
 
@@ -69,7 +77,8 @@ class TrainConfig:
     tensorboard: bool = True
     threads: Optional[int] = None  # torch.set_num_threads
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
-    model_overrides: Dict[str, object] = field(default_factory=dict)  # e.g. {"fc": (64,)} (tests)
+    model_overrides: Dict[str, object] = field(default_factory=dict)  # config fields, e.g. {"fc": (64,)}
+    plugins: List[str] = field(default_factory=list)  # files or modules imported first (registering models)
 
     def settings(self) -> dict:
         d = dataclasses.asdict(self)
@@ -89,9 +98,6 @@ def resolve_device(name: str) -> torch.device:
 
 def layout_from_demos(demos):
     """The skin layout of a demo file, rebuilt from its stored YAML (fingerprint checked)."""
-    from plant.config import parse_yaml
-    from plant.skin_layout import load_layout, parse_layout
-
     header = demos.header
     if header.layout_yaml:
         layout = parse_layout(parse_yaml(header.layout_yaml), f"{demos.path}:/layout/yaml")
@@ -113,8 +119,6 @@ def load_split(data, preprocess: PreprocessConfig = PreprocessConfig()) -> Tuple
     would be read: file i's trial ``object/k`` becomes ``object/(k + 1000 i)`` (so equal ids
     from different files stay apart) and the trials are ordered by id, as a file lists them;
     then the split by trial runs on the pool."""
-    from learned_prior.demos import load_demos, trial_id
-
     paths = [data] if isinstance(data, (str, Path)) else list(data)
     if not paths:
         raise ValueError("no data: give at least one demos.h5")
@@ -155,24 +159,29 @@ class _Tensors:
         return self.tactile[index], self.joints[index], self.labels[index], self.target[index]
 
 
-def _loss(model: TactileJointModel, tactile, joints, labels, target) -> torch.Tensor:
-    pred = model.forward_normalized(tactile, joints, labels)
-    return torch.mean((pred - (target - model.target_mean) / model.target_std) ** 2)
+class _Loss:
+    """The normalised MSE ``mean(((pred - target) / std)^2)`` with the training split's floored
+    per-joint target std, and the RMSE in rad beside it."""
 
+    def __init__(self, train_target: torch.Tensor):
+        std = train_target.double().std(0, unbiased=False).clamp_min(STD_FLOOR["target"])
+        self.std = std.to(train_target.dtype)
 
-@torch.inference_mode()
-def evaluate(model: TactileJointModel, data: _Tensors, batch: int = 100) -> Tuple[float, float]:
-    """(normalised MSE, RMSE in rad) over ``data``, in batches."""
-    model.eval()
-    total, sq_rad, n = 0.0, 0.0, len(data)
-    for start in range(0, n, batch):
-        t, j, l, y = data.batch(slice(start, start + batch))
-        pred = model.forward_normalized(t, j, l)
-        norm_target = (y - model.target_mean) / model.target_std
-        total += float(torch.sum((pred - norm_target) ** 2))
-        sq_rad += float(torch.sum(((pred - norm_target) * model.target_std) ** 2))
-    count = max(n, 1) * data.target.shape[1]
-    return total / count, math.sqrt(sq_rad / count)
+    def __call__(self, model, tactile, joints, labels, target) -> torch.Tensor:
+        return torch.mean(((model(tactile, joints, labels) - target) / self.std) ** 2)
+
+    @torch.inference_mode()
+    def evaluate(self, model, data: _Tensors, batch: int = 100) -> Tuple[float, float]:
+        """(normalised MSE, RMSE in rad) over ``data``, in batches."""
+        model.eval()
+        total, sq_rad, n = 0.0, 0.0, len(data)
+        for start in range(0, n, batch):
+            t, j, l, y = data.batch(slice(start, start + batch))
+            error = model(t, j, l) - y
+            total += float(torch.sum((error / self.std) ** 2))
+            sq_rad += float(torch.sum(error ** 2))
+        count = max(n, 1) * data.target.shape[1]
+        return total / count, math.sqrt(sq_rad / count)
 
 
 def _rng_state(generator: torch.Generator) -> dict:
@@ -213,8 +222,8 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     """Train (or resume) per ``cfg``; ``split`` and ``layout`` replace reading ``cfg.data``.
 
     Returns a summary: best_val, best_epoch, epochs_run, last_epoch, paths, sizes."""
-    if cfg.model not in MODELS:
-        raise KeyError(f"no model named {cfg.model!r}; known: {', '.join(MODELS)}")
+    load_plugins(cfg.plugins)
+    registered(cfg.model)  # KeyError naming the registered models
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     out = Path(cfg.out)
@@ -241,6 +250,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     train_set, val_set = _Tensors(split.train, device), _Tensors(split.validation, device)
     model.set_normalization(train_set.tactile.cpu(), train_set.joints.cpu(), train_set.target.cpu())
     model.to(device)
+    loss_of = _Loss(train_set.target)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)
 
     settings = cfg.settings()
@@ -284,8 +294,6 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     if not len(val_set):
         log("warning: the validation split is empty; best.pt follows the training loss")
 
-    from tqdm.auto import tqdm
-
     n = len(train_set)
     batches = math.ceil(n / cfg.batch)
     epochs_run = 0
@@ -299,7 +307,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
                        file=sys.stderr)
             for b in bar:
                 index = order[b * cfg.batch:(b + 1) * cfg.batch]
-                loss = _loss(model, *train_set.batch(index))
+                loss = loss_of(model, *train_set.batch(index))
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
@@ -308,7 +316,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
                 bar.set_postfix(loss=f"{value:.4g}")
             bar.close()
             train_loss = running / n
-            val_loss, val_rmse = evaluate(model, val_set, cfg.batch) if len(val_set) else (train_loss, math.nan)
+            val_loss, val_rmse = loss_of.evaluate(model, val_set, cfg.batch) if len(val_set) else (train_loss, math.nan)
             row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "val_rmse_rad": val_rmse,
                    "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - began, 3)}
             history.append(row)
@@ -334,7 +342,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
         if writer is not None:
             writer.close()
     return {"model": cfg.model, "use_labels": cfg.use_labels, "layout": layout_info(layout),
-            "parameters": model.num_parameters(), "device": str(device), "epochs_run": epochs_run,
+            "parameters": sum(p.numel() for p in model.parameters()), "device": str(device), "epochs_run": epochs_run,
             "last_epoch": start - 1 + epochs_run, "best_val": best_val, "best_epoch": best_epoch,
             "train_samples": len(split.train), "validation_samples": len(split.validation),
             "best": str(best_path), "last": str(last_path), "metrics": str(csv_path)}

@@ -2,9 +2,12 @@
 
     hybrid-ctrl train --model NAME --data demos.h5 [more.h5 ...] --epochs N --out DIR [--lr 1e-5]
                       [--batch 100] [--target q_measured|q_commanded] [--no-labels] [--seed S] [--resume]
+                      [--plugin my_models.py] [--conv GraphConv] [--conv-option K=3]
                       [--device auto|cpu|cuda] [--threads K] [--no-progress]
 
-Models: model-i, model-ii, model-iii, model-iv (the paper's Table I) and gcn-compact.
+Models: model-i, model-ii, model-iii, model-iv (the paper's Table I), gcn-compact, and any model
+a ``--plugin`` file or module registers (``learned_prior.registry.register_model``); ``--conv``
+picks the graph convolution of the GCN models by its ``torch_geometric.nn`` name.
 Defaults are the paper's (Adam lr 1e-5, betas 0.9/0.999, eps 1e-8, batch 100); ``--epochs``
 is the total (``--resume`` continues ``DIR/last.pt`` up to it). Writes DIR/metrics.csv,
 DIR/best.pt (lowest validation loss) and DIR/last.pt. At lr 1e-5 a few CPU epochs will not
@@ -17,11 +20,21 @@ from __future__ import annotations
 import json
 import sys
 
+import yaml
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("train", help="train a learned-prior model (GCN/MLP) on demonstrations")
     p.add_argument("--model", default="gcn-compact",
-                   help="model-i | model-ii | model-iii | model-iv | gcn-compact (default)")
+                   help="model-i | model-ii | model-iii | model-iv | gcn-compact (default) | a name a --plugin "
+                        "registers")
+    p.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="FILE_OR_MODULE",
+                   help="a Python file or module imported first, registering models (repeatable)")
+    p.add_argument("--conv", default=None,
+                   help="graph convolution of a GCN model: GCNConv (default) or a torch_geometric.nn name "
+                        "(GraphConv, ChebConv, GATConv, ...)")
+    p.add_argument("--conv-option", dest="conv_options", action="append", default=[], metavar="KEY=VALUE",
+                   help="an option of that convolution's constructor, e.g. K=3 for ChebConv (repeatable)")
     p.add_argument("--data", required=True, nargs="+",
                    help="demonstrations (HDF5, from hybrid-ctrl collect); several files are pooled")
     p.add_argument("--epochs", type=int, default=10, help="total epochs (a resumed run stops there too)")
@@ -45,15 +58,25 @@ def add_parser(subparsers) -> None:
 
 
 def _overrides(args) -> dict:
+    out = {}
+    if args.conv:
+        out["conv"] = args.conv
+    if args.conv_options:
+        out["conv_options"] = {}
+        for item in args.conv_options:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise SystemExit(f"error: --conv-option: expected KEY=VALUE, got {item!r}")
+            out["conv_options"][key] = yaml.safe_load(value)
     if not args.fc:
-        return {}
+        return out
     try:
         widths = tuple(int(w) for w in args.fc.split(","))
     except ValueError:
         raise SystemExit(f"error: --fc: expected comma-separated integers, got {args.fc!r}") from None
     if not widths or min(widths) < 1:
         raise SystemExit(f"error: --fc: expected positive widths, got {args.fc!r}")
-    return {"fc": widths}
+    return {**out, "fc": widths}
 
 
 def run(args) -> int:
@@ -66,7 +89,7 @@ def run(args) -> int:
                       batch=args.batch, use_labels=args.use_labels, seed=args.seed, resume=args.resume,
                       device=args.device, progress=args.progress, threads=args.threads,
                       preprocess=PreprocessConfig(seed=args.seed, target_source=args.target),
-                      model_overrides=_overrides(args))
+                      model_overrides=_overrides(args), plugins=list(args.plugins))
     try:
         summary = train(cfg)
     except (DemoFormatError, CheckpointError, ValueError, KeyError) as error:

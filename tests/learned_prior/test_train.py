@@ -3,6 +3,7 @@
 Synthetic trials (a joint ramp with touch that follows it), shrunken models, short trials."""
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import torch
 from plant.skin_layout import SkinLayout, Taxel
 from learned_prior.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from learned_prior.demos import Header, Trial, trial_id, write_demos
+from learned_prior.models import build_model
 from learned_prior.preprocess import PreprocessConfig, build_split
 from learned_prior.train import TrainConfig, train
 
@@ -172,3 +174,82 @@ def test_cli_fc_widths_replace_the_models_head(tmp_path, layout, capsys):
     assert list(ckpt["model"]["fc"]) == [8, 4] and list(ckpt["model"]["gcn"]) == [14, 28, 56]
     with pytest.raises(SystemExit, match="--fc"):
         main(["train", "--model", "model-iii", "--fc", "8,x", "--out", str(tmp_path / "bad"), *common])
+
+
+@pytest.mark.parametrize("conv, options", [("GraphConv", {}), ("ChebConv", {"K": 2})])
+def test_a_gcn_with_a_pyg_convolution_by_name_trains_and_reloads(tmp_path, split, layout, conv, options):
+    out = tmp_path / conv
+    summary = train(_config(out, epochs=1, model_overrides={**SMALL, "conv": conv, "conv_options": options}),
+                    split, layout, log=lambda *a: None)
+    assert summary["epochs_run"] == 1
+    ckpt = read_checkpoint(out / "last.pt")
+    assert ckpt["model"]["conv"] == conv and ckpt["model"]["conv_options"] == options
+    model, _ = load_checkpoint(out / "last.pt", layout)
+    assert [type(c.conv).__name__ for c in model.convs] == [conv, conv]
+    torch.manual_seed(0)  # the run's seed: the same initial weights
+    rebuilt = build_model("gcn-compact", layout, **SMALL, conv=conv, conv_options=options)
+    first = [k for k in ckpt["state_dict"] if k.startswith("convs.0.conv.")]
+    assert first and not all(torch.equal(rebuilt.state_dict()[k], ckpt["state_dict"][k]) for k in first)  # trained
+    rebuilt.load_state_dict(ckpt["state_dict"])
+    x = (torch.as_tensor(split.validation.tactile[:5], dtype=torch.float32),
+         torch.as_tensor(split.validation.joints[:5], dtype=torch.float32),
+         torch.as_tensor(split.validation.labels[:5], dtype=torch.float32))
+    torch.testing.assert_close(model(*x), rebuilt.eval()(*x), atol=0, rtol=0)
+    assert math.isfinite(float(_rows(out / "metrics.csv")[0]["val_loss"]))
+
+
+PLUGIN_MODEL = '''
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from learned_prior.models import NormalizedModel
+from learned_prior.registry import register_model
+
+
+@dataclass(frozen=True)
+class PooledConfig:  # no defaults needed for the three fields the builder sets
+    name: str
+    num_taxels: int
+    use_labels: bool
+    hidden: int = 8
+
+
+@register_model("cli-pooled", PooledConfig)
+class Pooled(NormalizedModel):
+    def __init__(self, config, graph=None):
+        super().__init__()
+        self.config = config
+        self.net = nn.Sequential(nn.Linear(3 + 16 + 6, config.hidden), nn.ReLU(), nn.Linear(config.hidden, 16))
+
+    def forward(self, tactile, joints, labels):
+        x = torch.cat([tactile.mean(1), (joints - self.joints_mean) / self.joints_std, labels], 1)
+        return self.net(x) * self.target_std + self.target_mean
+'''
+
+
+def test_cli_trains_a_plugin_files_model_and_a_conv_by_name(tmp_path, layout, capsys):
+    from hybrid_ctrl.cli import main
+
+    mine = subset_layout(layout, {"index_DP", "thumb_DP", "palm_0"}, "tiny")
+    data = write_demos(tmp_path / "demos.h5", Header.from_layout(mine), trials(mine.num_taxels, 4))
+    plugin = tmp_path / "cli_models.py"
+    plugin.write_text(PLUGIN_MODEL)
+    common = ["--data", str(data), "--lr", "1e-3", "--batch", "200", "--no-progress", "--device", "cpu",
+              "--epochs", "1"]
+    assert main(["train", "--plugin", str(plugin), "--model", "cli-pooled", "--out", str(tmp_path / "mine"),
+                 *common]) == 0
+    assert json.loads(capsys.readouterr().out)["model"] == "cli-pooled"
+    ckpt = read_checkpoint(tmp_path / "mine" / "last.pt")
+    assert ckpt["model"] == {"name": "cli-pooled", "num_taxels": mine.num_taxels, "use_labels": True, "hidden": 8}
+    assert ckpt["training"]["plugins"] == [str(plugin)]
+    assert main(["train", "--model", "gcn-compact", "--conv", "ChebConv", "--conv-option", "K=2", "--fc", "8",
+                 "--out", str(tmp_path / "cheb"), *common]) == 0
+    capsys.readouterr()
+    model = read_checkpoint(tmp_path / "cheb" / "last.pt")["model"]
+    assert model["conv"] == "ChebConv" and model["conv_options"] == {"K": 2}
+    assert main(["train", "--plugin", str(tmp_path / "missing.py"), "--out", str(tmp_path / "bad"), *common]) == 2
+    assert "missing.py': no such file" in capsys.readouterr().err
+    assert main(["train", "--conv", "NoSuchConv", "--out", str(tmp_path / "bad"), *common]) == 2
+    assert "unknown graph convolution 'NoSuchConv'" in capsys.readouterr().err
