@@ -31,15 +31,13 @@ from dataclasses import dataclass, field
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
-import torch
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
 from hybrid_ctrl.disturbance import CommandDisturbance
-from hybrid_ctrl.scenario import Scenario, policy_checkpoint
+from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.scripted import JointTrajectorySource, open_posture, scripted_keyframes
-from learned_prior.numpy_inference import set_blas_threads
-from learned_prior.policy import GcnPolicy
+from learned_prior.policy import policy_system
 from plant import ports
 from plant.labels import labels_from_names
 from plant.objects import ObjectSpec
@@ -203,14 +201,10 @@ def _add_safety_visualizer(builder, station_diagram, scenario: Scenario, meshcat
 
 def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, spec: ObjectSpec, labels,
                 label_values: np.ndarray, layout):
-    """Add the policy system (named ``controller``) and connect its inputs; the labels it reads
-    are the controller's (:func:`planning_spec`), a ``controller_labels`` source when they differ
-    from the filter's."""
-    if scenario.policy.threads > 0:  # torch's threads and numpy's BLAS threads (process-wide)
-        torch.set_num_threads(int(scenario.policy.threads))
-        set_blas_threads(int(scenario.policy.threads))
-    policy = builder.AddNamedSystem("controller", GcnPolicy(
-        str(policy_checkpoint(scenario.policy)), layout, scenario.control_period, blend=scenario.policy.blend))
+    """Add the policy (:func:`learned_prior.policy.policy_system`, named ``controller``) and
+    connect its inputs; the labels it reads are the controller's (:func:`planning_spec`), a
+    ``controller_labels`` source when they differ from the filter's."""
+    policy = builder.AddNamedSystem("controller", policy_system(scenario.policy, layout, scenario.control_period))
     planned = np.asarray(planning_spec(scenario, spec).labels, dtype=float)
     if not np.array_equal(planned, label_values):
         labels = builder.AddNamedSystem("controller_labels", ConstantVectorSource(planned))
