@@ -13,6 +13,7 @@ from typing import Optional, Sequence
 
 from hybrid_ctrl.scenario import Scenario, load_scenario, validate
 from plant.config import ConfigError
+from plant.objects import load_catalog
 
 
 def integer(low: int = 0, high: Optional[int] = None):
@@ -87,7 +88,9 @@ def add_scenario_args(parser, duration_default: Optional[float] = None) -> None:
 def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
     """The scenario of ``--scenario`` (the shipped default when absent) with the flags that are
     given applied (``--object``, ``--catalog``, ``--controller``, ``--checkpoint``, ``--blend``,
-    ``--duration``, ``--meshcat``, ``--out``), then validated as a whole."""
+    ``--duration``, ``--meshcat``, ``--out``), then validated as a whole. With ``--catalog`` and
+    no ``--object``, a catalog without the scenario's object runs its first object (commands
+    that take ``--objects`` choose their own)."""
     path = getattr(args, "scenario", None)
     source = source or str(path or "command line")
     scenario = load_scenario(path, check=False)
@@ -101,6 +104,10 @@ def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
             apply(value)
     if getattr(args, "meshcat", False):
         scenario.meshcat = True
+    if getattr(args, "catalog", None) is not None and getattr(args, "object", None) is None:
+        names = load_catalog(scenario.station.catalog).names()
+        if scenario.station.object not in names:  # a user catalog without the scenario's object
+            scenario.station.object = names[0]
     _apply_policy_args(scenario, args, source)
     return validate(scenario, source)
 

@@ -35,6 +35,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
 from hybrid_ctrl.disturbance import CommandDisturbance
+from hybrid_ctrl.expert import ReplanningDemonstrator
 from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.scripted import JointTrajectorySource, open_posture, scripted_keyframes
 from learned_prior.policy import policy_system
@@ -62,7 +63,10 @@ class ControllerHandles:
     initial_positions: np.ndarray  # (16,) the hand's start: the trajectory's first knot (open posture)
     ik_converged: Optional[bool]  # None for the policy (it plans nothing)
     keyframes: Tuple[list, list] = field(default_factory=lambda: ([], []))  # (times, knots)
-    undisturbed: Optional[object] = None  # output port: the demonstrator's command before scripted.command_noise
+    # output port: what a recorded trajectory stores as its label q_commanded instead of the command
+    # the hand got: the demonstrator's own command under scripted.command_noise, or the re-planning
+    # demonstrator's under expert_labels (DAgger); None: the command the hand got
+    label_command: Optional[object] = None
 
     def status_ports(self) -> Dict[str, object]:
         """The controller half's status outputs to log: ``safety.status``, ``policy.status``."""
@@ -122,11 +126,13 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
     with ``scenario.safety.enabled`` ``safety_filter`` (plus ``safety_visualizer`` when
     ``meshcat`` is given). With ``scenario.scripted.command_noise`` > 0 a
     ``command_disturbance`` (seeded by ``noise_seed``) disturbs the demonstrator's command
-    before the filter and the station; ``undisturbed`` is then the demonstrator's own output."""
+    before the filter and the station; ``label_command`` is then the demonstrator's own output.
+    With ``scenario.expert_labels`` an ``expert`` (:class:`hybrid_ctrl.expert.ReplanningDemonstrator`)
+    reads the station's ``object.state`` and ``label_command`` is its command for each visited state."""
     check_station(station_diagram, layout)
     label_values, limits_object = controller_labels(scenario, spec)
     labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
-    undisturbed = None
+    label_command = None
     if scenario.controller == "policy":
         controller = _add_policy(builder, station_diagram, scenario, spec, labels, label_values, layout)
         times, knots, ik_ok = [0.0], [open_posture()], None
@@ -135,7 +141,9 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         controller, times, knots, ik_ok = _add_scripted(builder, scenario, spec, object_pose_xy_yaw)
         proposal = controller.get_output_port()
         if scenario.scripted.command_noise > 0:
-            undisturbed, proposal = proposal, _add_disturbance(builder, scenario, proposal, noise_seed)
+            label_command, proposal = proposal, _add_disturbance(builder, scenario, proposal, noise_seed)
+    if scenario.expert_labels:
+        label_command = _add_expert(builder, station_diagram, scenario, spec)
     command, safety, visualizer = proposal, None, None
     if scenario.safety.enabled:
         safety = _add_safety(builder, station_diagram, scenario, layout, limits_object, proposal, labels,
@@ -145,7 +153,7 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
             visualizer = _add_safety_visualizer(builder, station_diagram, scenario, meshcat, safety, proposal, command)
     builder.Connect(command, station_diagram.GetInputPort(ports.HAND_POSITION_COMMAND))
     return ControllerHandles(controller, labels, safety, visualizer, proposal, command, label_values,
-                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots), undisturbed)
+                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots), label_command)
 
 
 def _add_scripted(builder, scenario: Scenario, spec: ObjectSpec, object_pose_xy_yaw):
@@ -156,6 +164,14 @@ def _add_scripted(builder, scenario: Scenario, spec: ObjectSpec, object_pose_xy_
                                              scenario.station.hand_height, yaw, scenario.scripted)
     controller = builder.AddNamedSystem("controller", JointTrajectorySource(times, knots, scenario.control_period))
     return controller, times, knots, bool(ik_ok)
+
+
+def _add_expert(builder, station_diagram, scenario: Scenario, spec: ObjectSpec):
+    """The re-planning demonstrator in the shadow of the controller; -> its command port."""
+    expert = builder.AddNamedSystem("expert", ReplanningDemonstrator(
+        planning_spec(scenario, spec), scenario.station.hand_height, scenario.scripted, scenario.control_period))
+    builder.Connect(station_diagram.GetOutputPort(ports.OBJECT_STATE), expert.GetInputPort(ports.OBJECT_STATE))
+    return expert.GetOutputPort("joint_targets")
 
 
 def _add_disturbance(builder, scenario: Scenario, proposal, noise_seed: int):

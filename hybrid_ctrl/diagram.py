@@ -149,8 +149,8 @@ def build_diagram(scenario: Scenario, meshcat=None, lcm=None, *, trial: int = 0,
                              noise_seed=1_000_003 * scenario.randomization.seed + trial)
     sources = {name: station_system.GetOutputPort(name) for name in logged if station_system.HasOutputPort(name)}
     sources.update(handles.status_ports())
-    if handles.undisturbed is not None:
-        sources["controller.undisturbed"] = handles.undisturbed
+    if handles.label_command is not None:
+        sources["controller.label_command"] = handles.label_command
     logs = add_logs(builder, sources, scenario.control_period)
     if extra is not None:
         extra(builder, station_system, emulator_system)

@@ -124,6 +124,9 @@ class Scenario:
     # [heavy, hard, slippery]: the demonstrator squeezes as for a heavy, hard, slippery object);
     # empty: the object's labels. The filter's labels are safety.labels_override.
     controller_labels_override: List[str] = field(default_factory=list)
+    # record the re-planning demonstrator's command for each visited state as the trajectory's
+    # q_commanded (hybrid_ctrl.expert; the labels of a DAgger rollout; sim only)
+    expert_labels: bool = False
     station_type: str = "sim"  # "sim": physics; "hardware": LCM ports of the real hand (or the emulator)
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)  # read by `hybrid-ctrl emulate-hardware`
@@ -164,6 +167,8 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if scenario.controller_labels_override:
         labels_from_names(scenario.controller_labels_override, source, "controller_labels_override")
     _validate_hardware(scenario, source)
+    if scenario.expert_labels and scenario.station_type != "sim":
+        raise ConfigError(source, "expert_labels", "needs the sim station (the demonstrator reads the object's pose)")
     _validate_scripted(scenario.scripted, source)
     return scenario
 

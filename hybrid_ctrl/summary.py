@@ -56,11 +56,15 @@ def strict(value):
 
 
 def write_json_atomic(path: Path | str, data) -> Path:
-    """Write ``data`` as strict JSON to ``path`` atomically (temp file in the same folder, fsync,
-    rename): a reader sees the old file or the whole new one, never a part."""
+    """Write ``data`` as strict JSON to ``path`` atomically (:func:`write_text_atomic`)."""
+    return write_text_atomic(path, json.dumps(strict(data), indent=2, allow_nan=False))
+
+
+def write_text_atomic(path: Path | str, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (temp file in the same folder, fsync, rename): a
+    reader sees the old file or the whole new one, never a part."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(strict(data), indent=2, allow_nan=False)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w") as handle:
@@ -271,14 +275,15 @@ def trajectory(hd: HybridDiagram, context) -> dict:
     """The run's arrays at the control period: ``time`` (T,), ``q_measured`` and ``q_commanded``
     (T,16), ``tactile`` (T,3N), ``finger_force`` (T,5); sim only: ``object_pose`` (T,7)
     [qw qx qy qz x y z] and ``unsensed_force`` (T,B) per skinned body. With
-    ``scripted.command_noise`` > 0, ``q_commanded`` is the demonstrator's undisturbed command."""
+    ``scripted.command_noise`` > 0, ``q_commanded`` is the demonstrator's undisturbed command;
+    with ``expert_labels`` the re-planning demonstrator's command for each visited state."""
     handles = hd.controller
     forces = part_forces(hd.log(ports.HAND_TACTILE, context).reshape(hd.layout.num_taxels, 3, -1),
                          hd.layout.fingers)
     out = {
         "time": hd.log_times(context),
         "q_measured": hd.log(ports.HAND_STATE, context)[:16].T,
-        "q_commanded": hd.log("controller.undisturbed" if handles.undisturbed is not None
+        "q_commanded": hd.log("controller.label_command" if handles.label_command is not None
                               else ports.HAND_POSITION_COMMANDED, context).T,
         "tactile": hd.log(ports.HAND_TACTILE, context).T,
         "finger_force": forces,

@@ -67,7 +67,7 @@ class InferencePlan:
         if model.training:
             raise ValueError("build an InferencePlan from a model in eval mode")
         cfg = model.config
-        self.use_labels, self.name = cfg.use_labels, cfg.name
+        self.use_labels, self.name, self.residual = cfg.use_labels, cfg.name, cfg.residual
         dtype = model.tactile_mean.dtype
         mu, sigma = _f64(model.tactile_mean), _f64(model.tactile_std)
         self.adjacency, self.layers, self.reduce = None, [], None
@@ -140,7 +140,7 @@ class InferencePlan:
             x = F.linear(x, w, bias)
             if i < last:
                 x.relu_()
-        return x
+        return x + joints if self.residual else x
 
 
 def _fold_columns(linear: torch.nn.Linear, scale: torch.Tensor, shift: torch.Tensor, dtype):

@@ -13,6 +13,8 @@ model-iii      GCN 3-14-28-56                   FC 8000-1000-120-50, out 16
 model-iv       none (raw 3N values)             FC 1500-3000-1500-700-350-100-50, out 16
 gcn-compact    GCN as model-i, then a per-node  FC 512-120-50, out 16
                linear 112 -> 8 (shared weights)
+gcn-lite       GCN 3-8-16-16-32-32-32, then a   FC 256-64, out 16
+               per-node linear 32 -> 4
 =============  ===============================  ==========================================
 
 GCN models flatten the last graph layer's node features (N x C, node-major) and concatenate
@@ -92,7 +94,10 @@ class ModelConfig:
     """One architecture. ``gcn`` empty -> an MLP on the raw tactile values.
 
     ``conv``: the graph convolution by name (see the module docstring); ``conv_options``:
-    keyword arguments of that convolution's constructor (e.g. ``{"K": 3}`` for ``ChebConv``)."""
+    keyword arguments of that convolution's constructor (e.g. ``{"K": 3}`` for ``ChebConv``).
+    ``residual``: the network predicts the standardised offset of the target from the measured
+    joints, ``(q_ahead - q - target_mean) / target_std``, and the model returns ``q`` plus it;
+    the target statistics are then those of the offset (see ``docs/policy.md``)."""
 
     name: str
     gcn: Tuple[int, ...] = ()
@@ -107,6 +112,7 @@ class ModelConfig:
     description: str = ""
     conv: str = DEFAULT_CONV
     conv_options: Dict[str, object] = field(default_factory=dict, hash=False)
+    residual: bool = False  # predict target - joints (standardised), add the joints back
 
     @property
     def kind(self) -> str:
@@ -156,6 +162,9 @@ MODELS: Dict[str, ModelConfig] = {
     "gcn-compact": ModelConfig("gcn-compact", (14, 28, 56, 112, 112, 112), (512, 120, 50), node_reduction=8,
                                description="Model I's graph layers, per-node 112->8, FC 512-120-50 "
                                            "(real-time on a CPU)"),
+    "gcn-lite": ModelConfig("gcn-lite", (8, 16, 16, 32, 32, 32), (256, 64), node_reduction=4,
+                            description="6 narrower graph layers, per-node 32->4, FC 256-64 (the loop's "
+                                        "policy: an eighth of gcn-compact's multiply-adds)"),
 }
 
 
@@ -325,15 +334,15 @@ class TactileJointModel(NormalizedModel):
         return h
 
     def propagation_adjacency(self) -> torch.Tensor:
-        """The ``A_hat`` the graph layers multiply by: the dense ``adjacency`` buffer, or, with
-        autograd off on a CPU, the same matrix as a sparse CSR tensor (see the module docstring).
+        """The ``A_hat`` the graph layers multiply by: on a CPU the ``adjacency`` buffer as a
+        sparse CSR tensor (see the module docstring; autograd flows through the product to the
+        features, never to ``A_hat``, a buffer), else the dense buffer.
 
         The CSR copy is cached and rebuilt when the buffer is replaced, moved, cast or written
         to (``load_state_dict``); a buffer made under ``inference_mode`` (it has no version
         counter) is used dense. The cache is not part of the state dict, a copy or a pickle."""
         adj = self.adjacency
-        if (torch.is_grad_enabled() or adj.device.type != "cpu" or adj.layout != torch.strided
-                or adj.is_inference()):
+        if adj.requires_grad or adj.device.type != "cpu" or adj.layout != torch.strided or adj.is_inference():
             return adj
         return self._derived("csr", _csr)
 
@@ -377,7 +386,16 @@ class TactileJointModel(NormalizedModel):
 
     def forward(self, tactile: torch.Tensor, joints: torch.Tensor,
                 labels: Optional[torch.Tensor] = None) -> torch.Tensor:
-        return self.forward_normalized(tactile, joints, labels) * self.target_std + self.target_mean
+        out = self.forward_normalized(tactile, joints, labels) * self.target_std + self.target_mean
+        return out + joints if self.config.residual else out
+
+    @torch.no_grad()
+    def set_normalization(self, tactile: torch.Tensor, joints: torch.Tensor, target: torch.Tensor) -> dict:
+        """As :meth:`NormalizedModel.set_normalization`; a residual model's target statistics
+        are those of ``target - joints``."""
+        if self.config.residual:
+            target = torch.as_tensor(target) - torch.as_tensor(joints)
+        return super().set_normalization(tactile, joints, target)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

@@ -54,7 +54,7 @@ class NumpyPlan:
         tensors = [w for w, _ in plan.head] + ([plan.adjacency] if plan.adjacency is not None else [])
         if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
             raise ValueError("NumpyPlan runs a float32 plan on the CPU")
-        self.name, self.use_labels = plan.name, plan.use_labels
+        self.name, self.use_labels, self.residual = plan.name, plan.use_labels, plan.residual
         self.adjacency: Optional[sp.csr_matrix] = None
         self.layers: List[Tuple[np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray]] = []
         self.reduce = None
@@ -114,4 +114,4 @@ class NumpyPlan:
             x += bias
             if i < last:
                 np.maximum(x, 0.0, out=x)
-        return x.copy()
+        return x + joints if self.residual else x.copy()

@@ -33,6 +33,7 @@ PLAN_CASES = [  # (model name, build overrides): every kind of layer the plans f
     ("model-iv", {"fc": (64, 32)}),
     ("model-iii", {"fc": (64, 32)}),
     ("model-iii", {"gcn": (2, 8, 4), "node_reduction": 3, "fc": (32,)}),  # C_in > C_out: transform first
+    ("gcn-lite", {"residual": True}),  # the prediction is added to the measured joints
 ]
 
 

@@ -49,8 +49,8 @@ def test_dense_gcn_layer_reset_parameters_like_pyg():
     assert "28, 56" in repr(layer)
 
 
-def test_registry_holds_the_paper_models_and_the_compact_one():
-    assert set(MODELS) == {"model-i", "model-ii", "model-iii", "model-iv", "gcn-compact"}
+def test_registry_holds_the_paper_models_and_the_compact_ones():
+    assert set(MODELS) == {"model-i", "model-ii", "model-iii", "model-iv", "gcn-compact", "gcn-lite"}
     assert MODELS["model-i"].gcn == (14, 28, 56, 112, 112, 112) and MODELS["model-i"].fc == (8000, 1000, 120, 50)
     assert MODELS["model-ii"].gcn == (14, 28, 56, 112) and MODELS["model-iii"].gcn == (14, 28, 56)
     assert MODELS["model-iv"].gcn == () and MODELS["model-iv"].fc == (1500, 3000, 1500, 700, 350, 100, 50)
@@ -61,7 +61,7 @@ def test_registry_holds_the_paper_models_and_the_compact_one():
 @pytest.mark.parametrize("name, fc_inputs, total", [
     ("model-i", 384 * 112 + 22, 352_409_782), ("model-ii", 384 * 112 + 22, 352_384_470),
     ("model-iii", 384 * 56 + 22, 180_346_086), ("model-iv", 1152 + 22, 12_104_016),
-    ("gcn-compact", 384 * 8 + 22, 1_687_766)])
+    ("gcn-compact", 384 * 8 + 22, 1_687_766), ("gcn-lite", 384 * 4 + 22, 419_828)])
 def test_paper_sizes_on_the_meta_device(name, fc_inputs, total):
     cfg = model_config(name, 384)
     assert cfg.head_inputs == fc_inputs
@@ -126,3 +126,17 @@ def test_describe_models_reports_every_model_without_allocating(layout):
     assert info["graph"]["components"] == 1 and info["graph"]["inter_finger_edges"] == 0
     xela = describe_models(load_layout("xela-368"))
     assert xela["models"]["model-i"]["fc_inputs"] == 368 * 112 + 22
+
+
+def test_a_residual_model_predicts_an_offset_from_the_measured_joints(layout):
+    """residual: the network's standardised output is the offset from the joints, so its target
+    statistics are those of target - joints and the joints pass straight through."""
+    model = build_model("gcn-lite", layout, residual=True)
+    tactile, joints = torch.rand(50, 384, 3), torch.rand(50, 16)
+    target = joints + 0.01 * torch.randn(50, 16) + 0.05
+    stats = model.set_normalization(tactile, joints, target)
+    torch.testing.assert_close(stats["target_mean"], (target - joints).mean(0).float())
+    with torch.no_grad():
+        out = model(tactile, joints, torch.ones(50, 6))
+        offset = model.forward_normalized(tactile, joints, torch.ones(50, 6)) * model.target_std + model.target_mean
+    torch.testing.assert_close(out, joints + offset)
