@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import List, Optional
 
 import numpy as np
-from pydrake.geometry import (AddContactMaterial, AddRigidHydroelasticProperties, Box,
+from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial, Box,
                               ProximityProperties, QueryObject)
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
@@ -55,6 +55,9 @@ class StationConfig:
     object_position: List[float] = field(default_factory=lambda: [0.10, 0.0])  # x, y on the desk
     object_yaw: float = 0.0  # deg
     desk_friction: float = 0.5
+    # Pa; the desk top is compliant hydroelastic, as hard as the catalog's hard objects: against a
+    # rigid desk a hard box landing flat at a 5 ms step gains energy (docs/station.md, Numerical stability)
+    desk_hydroelastic_modulus: float = 1.0e7
     object_resolution_hint: float = 0.01  # m, hydroelastic mesh of the object
     with_skin: bool = True
     skin: SkinConfig = field(default_factory=SkinConfig)
@@ -153,11 +156,19 @@ class SimStation:
         self.plant.SetPositions(plant_context, self.hand, positions)
 
 
-def _add_desk(plant, friction: float):
+def _add_desk(plant, friction: float, hydroelastic_modulus: float):
+    """The desk: a 0.6 x 0.6 x 0.05 m box, top at z = 0, compliant hydroelastic.
+
+    Compliant, not rigid: against a rigid surface the contact normal is that surface's, and in
+    the edge regions of a compliant box's pressure field (the field grows away from the nearest
+    face) the pressure gradient lies almost in the contact plane. Those faces carry pressure with
+    next to no normal stiffness, so SAP applies their force explicitly; a hard box that lands
+    flat within one step (penetrating millimetres) is thrown off. Between two compliant fields
+    the normal follows the difference of the gradients and every face is stiff along it."""
     props = ProximityProperties()
     AddContactMaterial(dissipation=5.0, point_stiffness=1e5,
                        friction=CoulombFriction(friction, friction), properties=props)
-    AddRigidHydroelasticProperties(0.05, props)
+    AddCompliantHydroelasticProperties(0.05, hydroelastic_modulus, props)
     X = RigidTransform([0.1, 0.0, -0.025])
     desk = Box(0.6, 0.6, 0.05)
     plant.RegisterCollisionGeometry(plant.world_body(), X, desk, "desk_collision", props)
@@ -175,13 +186,15 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
     whose ``diagram`` is None; :func:`build_sim_station` wraps it into its own Diagram."""
     if config.contact_model not in CONTACT_MODELS:
         raise ValueError(f"contact_model {config.contact_model!r}: known: {', '.join(CONTACT_MODELS)}")
+    if not (np.isfinite(config.desk_hydroelastic_modulus) and config.desk_hydroelastic_modulus > 0):
+        raise ValueError(f"desk_hydroelastic_modulus: expected a positive number (Pa), got {config.desk_hydroelastic_modulus!r}")
     spec = object_spec or load_catalog(config.catalog or None).get(config.object)
     layout = load_layout(config.skin_layout)
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=config.time_step, contact_model=config.contact_model,
                              discrete_contact_approximation="sap"), builder)
     hand = add_hand(plant, hand_root_pose(config.hand_height), config.hand_contact, config.gains, scene_graph)
-    _add_desk(plant, config.desk_friction)
+    _add_desk(plant, config.desk_friction, config.desk_hydroelastic_modulus)
     object_model, object_body = add_object(plant, spec, config.object_resolution_hint)
     plant.Finalize()
     plant.set_name("plant")
