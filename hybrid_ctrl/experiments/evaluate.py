@@ -4,65 +4,20 @@ Trial k of object o uses the scenario's randomisation with trial index k, so a r
 reproducible from (scenario, seed). Workers run episodes in separate processes.
 """
 
-import copy
 from pathlib import Path
 from typing import Dict, List, Optional
 
 from hybrid_ctrl.controller import load_safety_limits
-from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.parallel import parallel_map
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 from hybrid_ctrl.summary import write_json_atomic
-from plant.objects import load_catalog
-
-TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
-              "peak_total_normal_force", "final_total_normal_force", "peak_taxel_normal_force", "compression_peak_mm",
-              "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor", "peak_all_contact_force")
-
-
-def _run_one(task) -> dict:
-    """One trial's results; a simulation that fails (e.g. diverges to NaN) is a failed trial
-    carrying its error, so one bad episode never loses the rest of an evaluation."""
-    scenario, trial = task
-    try:
-        summary = run_episode(scenario, trial=trial)
-    except RuntimeError as error:
-        spec = load_catalog(scenario.station.catalog or None).get(scenario.station.object)
-        row = {k: None for k in TRIAL_KEYS}
-        row.update(object=spec.name, label_class=spec.label_class, trial=trial, success=False,
-                   off_desk=False, error=str(error).splitlines()[0][:300])
-        return row
-    return {k: summary.get(k) for k in TRIAL_KEYS}  # peak_all_contact_force: simulation only
-
-
-def trial_scenario(scenario: Scenario, object_name: str, seed: int) -> Scenario:
-    """A copy of ``scenario`` for batch trials of ``object_name``: no Meshcat, no recording."""
-    s = copy.deepcopy(scenario)
-    s.station.object = object_name
-    s.recording = False
-    s.meshcat = False
-    s.randomization.seed = seed
-    return s
-
-
-def mean_present(values):
-    """Mean of the values that are not None (None if there are none)."""
-    values = [v for v in values if v is not None]
-    return sum(values) / len(values) if values else None
-
-
-def max_present(values):
-    """Largest of the values that are not None (None if there are none)."""
-    values = [v for v in values if v is not None]
-    return max(values) if values else None
+from hybrid_ctrl.trials import long_excursions, max_present, mean_present, median_present, run_trials
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
              progress: bool = True) -> Dict:
     """Run ``trials`` episodes per object; returns per-trial results and success rates."""
     taxel_max = load_safety_limits(scenario).taxel_max  # the skin's own limit, N on one taxel
-    tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
-    results = parallel_map(_run_one, tasks, workers, progress, "evaluate", "trial")
+    results = run_trials(scenario, objects, trials, seed, workers, progress, "evaluate")
     per_object = {}
     for name in objects:
         rows = [r for r in results if r["object"] == name]
@@ -79,6 +34,9 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
             "peak_taxel_normal_force_max": max_present(r["peak_taxel_normal_force"] for r in rows),
             "trials_over_taxel_limit": sum(1 for r in rows if r["peak_taxel_normal_force"] is not None
                                            and r["peak_taxel_normal_force"] > taxel_max),
+            "peak_ratio_mean": mean_present(r["safety_max_force_ratio"] for r in rows),
+            "clamped_fraction_mean": mean_present(r["safety_clamped_fraction"] for r in rows),
+            "long_excursions": sum(long_excursions(r) for r in rows),
         }
     return {
         "controller": scenario.controller,
@@ -89,6 +47,8 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
         "taxel_limit": taxel_max,
         "objects": per_object,
         "success_rate": sum(r["success"] for r in results) / max(1, len(results)),
+        "median_peak_ratio": median_present(r["safety_max_force_ratio"] for r in results),
+        "runs_with_long_excursions": sum(1 for r in results if long_excursions(r)),
         "results": results,
     }
 

@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.experiments.evaluate import max_present, mean_present, trial_scenario
 from hybrid_ctrl.parallel import parallel_map
 from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.summary import write_json_atomic
+from hybrid_ctrl.trials import max_present, mean_present, trial_scenario
 from plant.objects import load_catalog
 from safety_qp.limits import CLASS_KEYS, DEFAULT_KEY, LimitsTable, load_limits
 

@@ -1,6 +1,7 @@
 """Evaluation keeps going when one episode's simulation fails."""
 import copy
 
+from hybrid_ctrl import trials
 from hybrid_ctrl.experiments import evaluate as evaluation
 from hybrid_ctrl.scenario import load_scenario
 
@@ -9,7 +10,7 @@ def test_a_failed_simulation_is_a_failed_trial_with_its_error(monkeypatch):
     def diverging(scenario, trial=0, **kwargs):
         raise RuntimeError("SceneGraph encountered a non-finite value (e.g., NaN or infinity)\nmore")
 
-    monkeypatch.setattr(evaluation, "run_episode", diverging)
+    monkeypatch.setattr(trials, "run_episode", diverging)
     report = evaluation.evaluate(copy.deepcopy(load_scenario()), ["sponge"], 2, 0, workers=1, progress=False)
     assert report["success_rate"] == 0.0
     assert [r["error"].startswith("SceneGraph encountered a non-finite") for r in report["results"]] == [True, True]

@@ -1,0 +1,57 @@
+"""``hybrid-ctrl dagger``: train the policy for the filter it runs behind (DAgger rounds).
+
+    hybrid-ctrl dagger --out runs/dagger [--rounds 3] [--per-class 4] [--seed 1] [--eval-seed 9000]
+                       [--epochs 8] [--model gcn-lite] [--workers 2] [--scenario FILE] [--families FILE]
+
+Round 0 trains on scripted demonstrations; each later round rolls the last policy out behind
+the safety filter, labels the visited states with the re-planning demonstrator's commands and
+retrains on everything (``hybrid_ctrl.demos.dagger``). The same command resumes a run. The
+last round's ``policy.pt`` is the checkpoint to use (``--checkpoint`` / ``policy.checkpoint``).
+"""
+
+from pathlib import Path
+
+from hybrid_ctrl.cli_args import integer, number
+from hybrid_ctrl.demos.dagger import DaggerConfig, dagger
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("dagger", help="DAgger: roll the policy out behind the filter, relabel, retrain")
+    p.add_argument("--out", type=Path, required=True, help="folder of the run (resumed when it exists)")
+    p.add_argument("--rounds", type=integer(0, 100), default=3, help="DAgger rounds after round 0")
+    p.add_argument("--per-class", type=integer(1, 100), default=4, help="objects drawn per label class per round")
+    p.add_argument("--catalog-objects", default="train",
+                   help="built-in catalog objects joining every round: train (default), none or NAME,NAME")
+    p.add_argument("--seed", type=integer(0, 2**31), default=1, help="round r draws with seed + r")
+    p.add_argument("--eval-seed", type=integer(0, 2**31), default=9000, help="the held-out evaluation draw")
+    p.add_argument("--eval-per-class", type=integer(1, 100), default=2)
+    p.add_argument("--demo-noise", type=number(0.0, 0.5, low_open=False), default=0.01,
+                   help="rad, DART noise of round 0's demonstrations")
+    p.add_argument("--duration", type=number(0.0, 60.0), default=9.0, help="seconds per episode")
+    p.add_argument("--model", default="gcn-lite")
+    p.add_argument("--epochs", type=integer(1, 10_000), default=8)
+    p.add_argument("--lr", type=number(0.0, 1.0), default=1e-3)
+    p.add_argument("--batch", type=integer(1, 100_000), default=100)
+    p.add_argument("--threads", type=integer(1, 256), default=None, help="torch threads for training")
+    p.add_argument("--workers", type=integer(1, 256), default=1, help="simulation processes")
+    p.add_argument("--scenario", default=None, help="base scenario YAML (the filter is always on)")
+    p.add_argument("--families", default=None, help="class families YAML (default: the built-in one)")
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    cfg = DaggerConfig(out=args.out, rounds=args.rounds, scenario=args.scenario, families=args.families,
+                       per_class=args.per_class, catalog_objects="" if args.catalog_objects == "none"
+                       else args.catalog_objects, seed=args.seed, eval_seed=args.eval_seed,
+                       eval_per_class=args.eval_per_class, demo_noise=args.demo_noise, duration=args.duration,
+                       model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
+                       workers=args.workers, progress=args.progress)
+    summary = dagger(cfg)
+    for row in summary["rounds"]:
+        print(f"round {row['round']}: success {row['success_rate']:.3f}, peak / limit mean "
+              f"{row['peak_ratio_mean']:.2f} median {row['peak_ratio_median']:.2f}, clamped "
+              f"{100 * (row['clamped_fraction_mean'] or 0):.0f} % of ticks, {row['runs_with_long_excursions']} "
+              f"run(s) with a long excursion")
+    print(f"wrote {Path(args.out) / 'dagger.json'}, {Path(args.out) / 'dagger.png'}; policy: {summary['policy']}")
+    return 0

@@ -1,0 +1,76 @@
+"""The DAgger loop's bookkeeping: what each round runs, what it records, that it resumes.
+
+The rounds' simulations and training are faked here (their own tests are test_collect,
+test_train and test_expert)."""
+import json
+
+import pytest
+
+from hybrid_ctrl.demos import dagger as dg
+from plant.config import ConfigError
+
+
+@pytest.fixture
+def fakes(monkeypatch):
+    calls = {"collect": [], "train": [], "trials": []}
+
+    def collect(cfg):
+        calls["collect"].append(cfg)
+        cfg.out.write_bytes(b"")
+
+    def train(cfg):
+        calls["train"].append(cfg)
+        out = dg.Path(cfg.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "best.pt").write_bytes(b"checkpoint")
+
+    def run_trials(scenario, objects, trials, seed, workers, progress, desc):
+        calls["trials"].append((scenario, list(objects), seed))
+        return [{"object": o, "success": i % 2 == 0, "safety_max_force_ratio": 0.8 + 0.1 * i,
+                 "safety_clamped_fraction": 0.2, "safety_excursions": []} for i, o in enumerate(objects)]
+
+    monkeypatch.setattr(dg, "collect", collect)
+    monkeypatch.setattr(dg, "train", train)
+    monkeypatch.setattr(dg, "run_trials", run_trials)
+    monkeypatch.setattr(dg, "validate", lambda scenario, source: scenario)  # no checkpoint files to check
+    return calls
+
+
+def _cfg(tmp_path, **kw):
+    return dg.DaggerConfig(out=tmp_path / "run", rounds=2, per_class=1, eval_per_class=1, seed=3, eval_seed=50,
+                           progress=False, **kw)
+
+
+def test_round_zero_demonstrates_and_later_rounds_roll_out_the_last_policy(tmp_path, fakes):
+    summary = dg.dagger(_cfg(tmp_path))
+    scenarios = [dg.load_scenario(c.scenario, check=False) for c in fakes["collect"]]
+    assert [s.controller for s in scenarios] == ["scripted", "policy", "policy"]
+    assert scenarios[0].scripted.command_noise == 0.01
+    assert all(s.safety.enabled and s.expert_labels for s in scenarios)  # behind the filter, expert labels
+    assert scenarios[1].policy.checkpoint.endswith("round_0/policy.pt")
+    assert scenarios[2].policy.checkpoint.endswith("round_1/policy.pt")
+    assert [c.seed for c in fakes["collect"]] == [3, 4, 5]
+    assert [c.keep_failed for c in fakes["collect"]] == [False, True, True]  # rollouts keep every state
+    assert [len(c.data) for c in fakes["train"]] == [1, 2, 3]  # aggregated
+    assert all(c.model_overrides == {"residual": True} for c in fakes["train"])
+    assert all(seed == 50 for _, _, seed in fakes["trials"])  # the one held-out draw
+    assert all(not s.expert_labels for s, _, _ in fakes["trials"])
+    assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
+    assert summary["rounds"][0]["success_rate"] == 0.5
+    run = tmp_path / "run"
+    assert json.loads((run / "dagger.json").read_text())["policy"].endswith("round_2/policy.pt")
+    assert (run / "dagger.png").read_bytes()[:4] == b"\x89PNG"
+    drawn = dg.load_catalog(run / "round_1" / "objects.yaml").names()
+    assert "sponge" in drawn and any(n.endswith("_s4") for n in drawn)  # built-in training objects + draws
+
+
+def test_the_same_command_resumes_without_redoing_a_round(tmp_path, fakes):
+    dg.dagger(_cfg(tmp_path))
+    trained, evaluated = len(fakes["train"]), len(fakes["trials"])
+    dg.dagger(_cfg(tmp_path))
+    assert (len(fakes["train"]), len(fakes["trials"])) == (trained, evaluated)
+
+
+def test_the_evaluation_draw_must_not_be_a_training_draw(tmp_path, fakes):
+    with pytest.raises(ConfigError, match="eval_seed"):
+        dg.dagger(dg.DaggerConfig(out=tmp_path / "run", rounds=3, seed=10, eval_seed=12, progress=False))
