@@ -13,10 +13,6 @@ commands sent.
 Written JSON is strict: a value that does not exist or is not finite is ``null``.
 """
 
-import json
-import math
-import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Optional
@@ -33,6 +29,7 @@ from learned_prior.policy import STATUS_HOLDS, STATUS_UPDATES
 from plant import ports
 from plant.allegro_figures import PARTS
 from plant.config import ConfigError
+from plant.jsonio import strict, write_json_atomic  # noqa: F401 (strict: re-exported)
 from plant.labels import label_names_of
 from plant.meshcat_skin import save_recording
 from plant.objects import ObjectSpec
@@ -40,38 +37,6 @@ from safety_qp.limits import ALL_KEYS, class_key
 from safety_qp.system import STATUS_CLAMPED, STATUS_FALLBACKS, STATUS_SOLVER
 
 FINGER_FORCE_ORDER = PARTS  # per-part force columns: index, middle, ring, thumb, palm
-
-
-def strict(value):
-    """``value`` with every non-finite float (NaN, inf) replaced by None, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: strict(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict(v) for v in value]
-    if isinstance(value, np.generic):
-        return strict(value.item())
-    return value
-
-
-def write_json_atomic(path: Path | str, data) -> Path:
-    """Write ``data`` as strict JSON to ``path`` atomically (temp file in the same folder, fsync,
-    rename): a reader sees the old file or the whole new one, never a part."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(strict(data), indent=2, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 SUMMARY_NAME = "summary.json"

@@ -1,0 +1,52 @@
+"""Strict JSON: a value that does not exist or is not finite is written as ``null``.
+
+:func:`strict` replaces every non-finite float (NaN, inf) by None, so ``json.dumps(...,
+allow_nan=False)`` never writes the non-standard ``NaN``/``Infinity`` tokens;
+:func:`write_json_atomic` writes such JSON so that a reader sees the old file or the whole new
+one, never a part.
+"""
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def strict(value):
+    """``value`` with every non-finite float (NaN, inf) replaced by None, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict(v) for v in value]
+    if isinstance(value, np.generic):
+        return strict(value.item())
+    return value
+
+
+def dumps(data, indent=2) -> str:
+    """``data`` as strict JSON text (:func:`strict`, then ``allow_nan=False``)."""
+    return json.dumps(strict(data), indent=indent, allow_nan=False)
+
+
+def write_json_atomic(path: Path | str, data, indent=2) -> Path:
+    """Write ``data`` as strict JSON to ``path`` atomically (temp file in the same folder, fsync,
+    rename): a reader sees the old file or the whole new one, never a part."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = dumps(data, indent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
