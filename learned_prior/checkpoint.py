@@ -29,6 +29,17 @@ classes), so it loads with ``weights_only=True``::
 naming a model that is not registered with one naming it and the registered names (a model of
 a plugin: import the plugin first, :func:`learned_prior.registry.load_plugins`), and a truncated
 or corrupt file with one naming the file.
+
+**Integrity.** ``torch.load`` does not check the CRC-32 that the zip container stores for each
+member, so a file damaged inside its weights would load and run. :func:`read_checkpoint`
+first reads every member and compares its CRC (``zipfile.ZipFile.testzip``, one pass over the
+file): a mismatch is a CheckpointError naming the file and the member.
+
+**Sizes before allocation.** :func:`model_from_checkpoint` builds the stored config's model on
+the ``meta`` device (shapes, no memory) and compares every parameter and buffer shape with the
+stored state dict before it builds the real model; a missing key, an unexpected key or a shape
+that differs is a CheckpointError naming the file, the key and both shapes (so a config that
+says ``fc: [200000, 200000]`` over small weights fails at once instead of asking for 160 GB).
 """
 
 from __future__ import annotations
@@ -36,9 +47,10 @@ from __future__ import annotations
 import os
 import time
 import warnings
+import zipfile
 from importlib.metadata import version
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import Dict, Mapping, Optional, Tuple
 
 import torch
 
@@ -126,11 +138,26 @@ def write_checkpoint(path, checkpoint: dict) -> Path:
     return path
 
 
+def check_integrity(path) -> None:
+    """Raise CheckpointError unless ``path`` is a zip whose every member matches its CRC-32."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:  # truncated, garbage, unreadable
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt?): "
+                              f"{type(error).__name__}: {error}") from None
+    if bad is not None:
+        raise CheckpointError(f"{path}: corrupt: CRC mismatch in member {bad!r} (the file changed after it "
+                              f"was written; restore or retrain it)")
+
+
 def read_checkpoint(path, map_location="cpu") -> dict:
-    """The checkpoint dict, loaded with ``weights_only=True`` and checked for its format."""
+    """The checkpoint dict, CRC-checked (:func:`check_integrity`), loaded with
+    ``weights_only=True`` and checked for its format and the types of its entries."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
+    check_integrity(path)
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:  # truncated zip, garbage, unsafe pickle, ...
@@ -147,9 +174,32 @@ def read_checkpoint(path, map_location="cpu") -> dict:
     for key in ("model", "layout", "state_dict", "label_names"):
         if key not in ckpt:
             raise CheckpointError(f"{path}: checkpoint lacks {key!r}")
+    _check_entries(ckpt, path)
     if tuple(ckpt["label_names"]) != LABEL_NAMES:
         raise CheckpointError(f"{path}: label order {ckpt['label_names']} differs from {list(LABEL_NAMES)}")
     return ckpt
+
+
+def _check_entries(ckpt: dict, path) -> None:
+    """CheckpointError naming the entry whose type or keys do not follow the format."""
+    model, layout, state = ckpt["model"], ckpt["layout"], ckpt["state_dict"]
+    if not isinstance(model, dict) or not isinstance(model.get("name"), str):
+        raise CheckpointError(f"{path}: model: expected a dict with a string 'name', got {_brief(model)}")
+    if not isinstance(layout, dict) or any(k not in layout for k in ("name", "fingerprint", "num_taxels")):
+        raise CheckpointError(f"{path}: layout: expected a dict with name, fingerprint and num_taxels, "
+                              f"got {_brief(layout)}")
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: state_dict: expected a dict of tensors, got {_brief(state)}")
+    for key, value in state.items():
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(f"{path}: state_dict[{key!r}]: expected a tensor, got {_brief(value)}")
+    if not isinstance(ckpt["label_names"], (list, tuple)):
+        raise CheckpointError(f"{path}: label_names: expected a list, got {_brief(ckpt['label_names'])}")
+
+
+def _brief(value, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def check_compatible(ckpt: dict, path, layout=None, model_name: Optional[str] = None) -> None:
@@ -167,9 +217,39 @@ def check_compatible(ckpt: dict, path, layout=None, model_name: Optional[str] = 
                               f"{model_name!r}")
 
 
-def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu", graph=None) -> torch.nn.Module:
-    """The checkpoint's model, rebuilt through the registry (``graph``: the layout's TaxelGraph,
-    passed to the model's constructor; the stored state dict wins), in eval mode on ``device``."""
+def state_shapes(module: torch.nn.Module) -> Dict[str, Tuple[int, ...]]:
+    """``{key: shape}`` of a module's state dict (parameters and persistent buffers)."""
+    return {k: tuple(v.shape) for k, v in module.state_dict().items()}
+
+
+def check_state(state: Mapping[str, torch.Tensor], expected: Mapping[str, Tuple[int, ...]], path,
+                name: str) -> None:
+    """CheckpointError naming ``path``, the key and both shapes unless the stored ``state``
+    has exactly the keys of ``expected`` (a model's :func:`state_shapes`) with those shapes."""
+    missing = [k for k in expected if k not in state]
+    if missing:
+        raise CheckpointError(f"{path}: state_dict lacks {len(missing)} key(s) of model {name!r}, first "
+                              f"{missing[0]!r} (shape {list(expected[missing[0]])})")
+    unexpected = [k for k in state if k not in expected]
+    if unexpected:
+        raise CheckpointError(f"{path}: state_dict has {len(unexpected)} key(s) that model {name!r} lacks, "
+                              f"first {unexpected[0]!r} (stored shape {list(state[unexpected[0]].shape)})")
+    for key, shape in expected.items():
+        if tuple(state[key].shape) != tuple(shape):
+            raise CheckpointError(f"{path}: state_dict[{key!r}]: stored shape {list(state[key].shape)}, but "
+                                  f"the stored model config gives {list(shape)}")
+
+
+def expected_state_shapes(config) -> Optional[Dict[str, Tuple[int, ...]]]:
+    """The state-dict shapes of the model ``config`` describes, from a build on the ``meta``
+    device (nothing allocated); None for a model class that cannot be built there."""
+    try:
+        return state_shapes(build_from_config(config, None, device="meta"))
+    except Exception:  # a plugin model that does real work in its constructor: checked after building
+        return None
+
+
+def _require_registered(ckpt: dict, path) -> str:
     name = ckpt["model"].get("name")
     if name not in model_names():
         plugins = (ckpt.get("training") or {}).get("plugins") or []
@@ -177,9 +257,40 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu", graph=N
         raise CheckpointError(f"{path}: checkpoint holds model {name!r}, which is not registered{hint}; "
                               f"registered: {', '.join(model_names())}; import the file or module that "
                               f"registers it first (scenario policy.plugins, hybrid-ctrl train --plugin)")
+    return name
+
+
+def check_fits(ckpt: dict, path="<checkpoint>") -> Tuple[object, Optional[Dict[str, Tuple[int, ...]]]]:
+    """(the stored model config, its state-dict shapes or None) after checking, on the ``meta``
+    device, that the stored weights have exactly those shapes (:func:`check_state`); a model
+    that is not registered or a config that does not parse is a CheckpointError naming it."""
+    name = _require_registered(ckpt, path)
     try:
-        model = build_from_config(config_from_dict(ckpt["model"]), graph)
+        config = config_from_dict(ckpt["model"])
+    except (TypeError, KeyError, ValueError) as error:
+        raise CheckpointError(f"{path}: model: the stored config of {name!r} is invalid: "
+                              f"{type(error).__name__}: {str(error).splitlines()[0]}") from None
+    expected = expected_state_shapes(config)
+    if expected is not None:
+        check_state(ckpt["state_dict"], expected, path, name)
+    return config, expected
+
+
+def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu", graph=None) -> torch.nn.Module:
+    """The checkpoint's model, rebuilt through the registry (``graph``: the layout's TaxelGraph,
+    passed to the model's constructor; the stored state dict wins), in eval mode on ``device``.
+
+    The stored config's shapes are compared with the stored weights first (:func:`check_fits`),
+    so a config that does not fit its weights allocates nothing."""
+    config, expected = check_fits(ckpt, path)
+    name = config.name
+    try:
+        model = build_from_config(config, graph)
+        if expected is None:
+            check_state(ckpt["state_dict"], state_shapes(model), path, name)
         model.load_state_dict(ckpt["state_dict"])
+    except CheckpointError:
+        raise
     except (RuntimeError, TypeError, KeyError, ValueError) as error:
         raise CheckpointError(f"{path}: state does not fit model {name!r}: "
                               f"{str(error).splitlines()[0]}") from None

@@ -10,8 +10,9 @@
       threads: 1
 
 :func:`validate_policy` checks the values, imports the plugins (so the models they register
-are known) and reads the checkpoint: it must exist, fit the skin layout and hold a registered
-model. Errors are :class:`plant.config.ConfigError` naming the source, the key
+are known) and reads the checkpoint: it must exist, pass its CRC check, fit the skin layout and
+hold a registered model whose stored config fits the stored weights (compared on the ``meta``
+device, nothing allocated). Errors are :class:`plant.config.ConfigError` naming the source, the key
 (``policy.<key>``) and the value. (No ``from __future__ import annotations`` here: Drake's
 ``yaml_load_typed`` reads the dataclass's field types, which must be types, not strings.)
 """
@@ -53,7 +54,7 @@ def policy_checkpoint(policy: PolicyConfig) -> Path:
 def validate_policy(policy: PolicyConfig, layout_name: str, source: str = "<scenario>") -> PolicyConfig:
     """Check ``policy`` for a station with the skin layout ``layout_name``; import its plugins."""
     # torch comes with these (over a second to import): only a policy scenario needs them
-    from learned_prior.checkpoint import CheckpointError, check_compatible, read_checkpoint
+    from learned_prior.checkpoint import CheckpointError, check_compatible, check_fits, read_checkpoint
     from learned_prior.registry import PluginError, load_plugin, model_names
 
     if not 0.0 < policy.blend <= 1.0:
@@ -84,4 +85,8 @@ def validate_policy(policy: PolicyConfig, layout_name: str, source: str = "<scen
                           f"{path} holds model {name!r}, which is not registered (registered: "
                           f"{', '.join(model_names())}); add the file or module that registers it to "
                           f"policy.plugins")
+    try:
+        check_fits(ckpt, path)
+    except CheckpointError as error:
+        raise ConfigError(source, "policy.checkpoint", str(error)) from None
     return policy

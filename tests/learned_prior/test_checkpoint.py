@@ -74,3 +74,98 @@ def test_corrupt_and_foreign_files_give_clear_errors(saved, tmp_path):
         read_checkpoint(unsafe)
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         read_checkpoint(tmp_path / "missing.pt")
+
+
+def _flip_inside_the_largest_member(path, out, count=64):
+    """``path`` with ``count`` bytes inverted in the middle of its largest zip member (the weights)."""
+    import struct
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        member = max(archive.infolist(), key=lambda info: info.file_size)
+    data = bytearray(path.read_bytes())
+    name_length, extra_length = struct.unpack("<HH", data[member.header_offset + 26:member.header_offset + 30])
+    start = member.header_offset + 30 + name_length + extra_length + member.file_size // 2
+    data[start:start + count] = bytes(b ^ 0xFF for b in data[start:start + count])
+    out.write_bytes(bytes(data))
+    return member.filename
+
+
+def test_flipped_bytes_inside_the_weights_are_a_crc_error(saved, tmp_path, layout):
+    path, _ = saved
+    flipped = tmp_path / "flipped.pt"
+    member = _flip_inside_the_largest_member(path, flipped)
+    torch.load(flipped, weights_only=True)  # torch itself does not notice
+    with pytest.raises(CheckpointError, match=r"flipped\.pt: corrupt: CRC mismatch in member '" + member):
+        load_checkpoint(flipped, layout)
+
+
+def _with(path, tmp_path, edit, name="edited.pt"):
+    ckpt = torch.load(path, weights_only=True)
+    edit(ckpt)
+    out = tmp_path / name
+    torch.save(ckpt, out)
+    return out
+
+
+def test_a_stored_config_that_does_not_fit_the_weights_fails_before_allocating(saved, tmp_path, layout,
+                                                                               monkeypatch):
+    """fc [200000, 200000] would be a 160 GB head: the shapes are compared on the meta device."""
+    import learned_prior.checkpoint as checkpoint
+
+    path, _ = saved
+    huge = _with(path, tmp_path, lambda c: c["model"].__setitem__("fc", [200000, 200000]))
+    built = []
+    real = checkpoint.build_from_config
+    monkeypatch.setattr(checkpoint, "build_from_config",
+                        lambda config, graph=None, device=None: built.append(device) or real(config, graph, device))
+    with pytest.raises(CheckpointError, match=r"edited\.pt: state_dict\['head\.0\.weight'\]: stored shape "
+                                              r"\[32, 3094\], but the stored model config gives \[200000, 3094\]"):
+        load_checkpoint(huge, layout)
+    assert built == ["meta"]  # the real model was never built
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda c: c["state_dict"].pop("head.0.bias"),
+     r"state_dict lacks 1 key\(s\) of model 'gcn-compact', first 'head\.0\.bias' \(shape \[32\]\)"),
+    (lambda c: c["state_dict"].__setitem__("extra.weight", torch.zeros(2)),
+     r"state_dict has 1 key\(s\) that model 'gcn-compact' lacks, first 'extra\.weight' \(stored shape \[2\]\)"),
+    (lambda c: c["state_dict"].__setitem__("head.0.bias", [1.0]),
+     r"state_dict\['head\.0\.bias'\]: expected a tensor, got \[1\.0\]"),
+    (lambda c: c.__setitem__("layout", {"name": "paper-384"}),
+     r"layout: expected a dict with name, fingerprint and num_taxels, got \{'name': 'paper-384'\}"),
+    (lambda c: c.__setitem__("model", ["gcn-compact"]), r"model: expected a dict with a string 'name'"),
+    (lambda c: c["model"].__setitem__("fc", ["wide"]), r"model: the stored config of 'gcn-compact' is invalid"),
+])
+def test_a_damaged_state_or_config_names_file_key_and_value(saved, tmp_path, layout, edit, message):
+    path, _ = saved
+    with pytest.raises(CheckpointError, match=r"edited\.pt: " + message):
+        load_checkpoint(_with(path, tmp_path, edit), layout)
+
+
+def test_the_shipped_checkpoint_passes_its_checks_and_predicts_as_its_weights_say(layout):
+    from learned_prior.config import DEFAULT_CHECKPOINT
+    from learned_prior.registry import build_from_config, config_from_dict
+
+    model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT, layout, "gcn-compact")
+    raw = torch.load(DEFAULT_CHECKPOINT, weights_only=True)
+    plain = build_from_config(config_from_dict(raw["model"]))
+    plain.load_state_dict(raw["state_dict"])
+    torch.manual_seed(1)
+    x = (torch.rand(4, 384, 3), torch.rand(4, 16), torch.rand(4, 6))
+    with torch.no_grad():
+        torch.testing.assert_close(model(*x), plain.eval()(*x), atol=0, rtol=0)
+
+
+def test_scenario_validation_names_a_checkpoint_whose_config_does_not_fit(saved, tmp_path):
+    from learned_prior.config import PolicyConfig, validate_policy
+    from plant.config import ConfigError
+
+    path, _ = saved
+    huge = _with(path, tmp_path, lambda c: c["model"].__setitem__("fc", [200000, 200000]))
+    with pytest.raises(ConfigError, match=r"my\.yaml: policy\.checkpoint: .*edited\.pt: state_dict\['head\.0\.weight'\]"):
+        validate_policy(PolicyConfig(checkpoint=str(huge)), "paper-384", "my.yaml")
+    flipped = tmp_path / "flipped.pt"
+    _flip_inside_the_largest_member(path, flipped)
+    with pytest.raises(ConfigError, match=r"policy\.checkpoint: .*flipped\.pt: corrupt: CRC mismatch"):
+        validate_policy(PolicyConfig(checkpoint=str(flipped)), "paper-384", "my.yaml")
