@@ -23,7 +23,8 @@ Layout of a file (``format = "hybrid-ctrl-demos"``, ``format_version = 1``)::
                                          the origin when unknown: attr has_object_pose False)
         finger_force  (T, 5)    float64  N, total normal force on index, middle, ring, thumb, palm
         attrs: object, label_class, trial, attempt, success, source, complete (written last),
-               and per-trial metadata (draw, seed, scenario, palm_distance, ...)
+               and per-trial metadata (draw, seed, scenario, palm_distance, ...; a value that
+               is not a scalar is stored as strict JSON text, NaN and inf as null)
         (datasets are chunked with a Fletcher-32 checksum; 2-D and 3-D ones gzip-compressed)
 
 **Atomicity.** Every write goes to ``.<name>.tmp-<pid>`` in the same folder, is flushed,
@@ -32,13 +33,19 @@ the new one, never a half-written trial. Appending therefore rewrites the file
 (:func:`merge_demos` copies the existing groups' stored chunks, no decoding); collection keeps
 one small single-trial file per finished trial and merges them (see ``hybrid_ctrl.collect``).
 
-Errors are :class:`DemoFormatError` with the file, the trial and the problem.
+Errors are :class:`DemoFormatError` with the file, the trial and the problem. A trial without
+``complete`` (never finished, or a group that is not a trial) is skipped with an
+:class:`IncompleteTrialWarning` naming the file and the trial, so the finished trials beside it
+stay readable (a rewrite, :func:`write_demos` with the file as a base, leaves it out); a
+*complete* trial that is damaged is an error. Object names become HDF5 groups and file names,
+so :func:`trial_id` and writing accept only :data:`plant.config.NAME_PATTERN` names.
 """
 
 from __future__ import annotations
 
-import json
 import os
+import re
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +53,9 @@ from typing import Dict, Iterable, Iterator, List, Optional, Sequence
 
 import h5py
 import numpy as np
+
+from plant.config import check_name
+from plant.jsonio import dumps
 
 FORMAT = "hybrid-ctrl-demos"
 FORMAT_VERSION = 1
@@ -60,6 +70,10 @@ TACTILE_AXES = ("s1", "s2", "fn")
 ARRAYS = ("time", "q_measured", "q_commanded", "tactile", "labels", "object_pose", "finger_force")
 _ROOT_KEYS = ("format", "format_version", "rate_hz", "layout_name", "layout_fingerprint", "num_taxels",
               "joint_names", "label_names", "finger_force_names", "object_pose_fields", "tactile_axes")
+
+
+class IncompleteTrialWarning(UserWarning):
+    """A trial group without ``complete=True`` was skipped."""
 
 
 class DemoFormatError(ValueError):
@@ -115,7 +129,24 @@ class Trial:
 
 
 def trial_id(obj: str, k: int) -> str:
+    """``"<obj>/<kkkk>"``, e.g. ``"sponge/0003"``: ``obj`` a :func:`plant.config.check_name` name
+    (a ConfigError naming it otherwise), ``k`` >= 0."""
+    check_name(obj, "trial id", "object")
+    if isinstance(k, bool) or int(k) != k or k < 0:
+        raise ValueError(f"trial id: index: expected an integer >= 0, got {k!r}")
     return f"{obj}/{int(k):04d}"
+
+
+def check_trial_id(path, tid) -> None:
+    """DemoFormatError unless ``tid`` is ``"<name>/<digits>"`` with a :func:`trial_id` object name."""
+    obj, _, slot = str(tid).partition("/")
+    try:
+        check_name(obj, str(path), f"trial {tid!r}")
+    except ValueError:
+        raise DemoFormatError(path, f"expected an id OBJECT/NNNN with OBJECT of letters, digits, '_', '.', '-' "
+                                    f"(no '/', no '..'), got {tid!r}", str(tid)) from None
+    if not re.fullmatch(r"[0-9]{1,9}", slot):
+        raise DemoFormatError(path, f"expected an id OBJECT/NNNN with a number after the '/', got {tid!r}", str(tid))
 
 
 # ----------------------------------------------------------------------------- validation
@@ -265,9 +296,11 @@ class Demos:
 
 
 def open_demos(path, fingerprint=None) -> Demos:
-    """Open and check the structure (root metadata, every trial's datasets and shapes).
+    """Open and check the structure (root metadata, every complete trial's datasets and shapes);
+    an incomplete trial is skipped with an :class:`IncompleteTrialWarning` naming it.
 
     ``fingerprint``: an expected layout fingerprint (str) or a layout with ``.fingerprint``."""
+    ids = []
     with _open(path) as f:
         with _guard(path):
             header = _read_header(f, path)
@@ -275,14 +308,17 @@ def open_demos(path, fingerprint=None) -> Demos:
         for tid, g in groups.items():
             with _guard(path, tid):
                 if not g.attrs.get("complete", False):
-                    raise DemoFormatError(path, "incomplete (no attribute complete=True)", tid)
+                    warnings.warn(f"{path}: trial {tid}: incomplete (no attribute complete=True): skipped",
+                                  IncompleteTrialWarning, stacklevel=2)
+                    continue
                 check_trial(path, tid, {n: g[n].shape for n in g}, header.num_taxels)
+            ids.append(tid)
     expected = getattr(fingerprint, "fingerprint", fingerprint)
     if expected is not None and expected != header.layout_fingerprint:
         raise DemoFormatError(path, f"skin layout fingerprint {header.layout_fingerprint} "
                                     f"({header.layout_name}) does not match the expected {expected}"
                                     f"{' (' + fingerprint.name + ')' if hasattr(fingerprint, 'name') else ''}")
-    return Demos(path, header, list(groups))
+    return Demos(path, header, ids)
 
 
 def load_demos(path, fingerprint=None) -> Demos:
@@ -295,11 +331,17 @@ def load_demos(path, fingerprint=None) -> Demos:
 
 
 def complete_ids(path) -> List[str]:
-    """Ids of the complete trials in ``path`` (empty when the file does not exist)."""
+    """Ids of the complete trials in ``path`` (empty when the file does not exist; incomplete
+    ones are skipped with a warning)."""
     return open_demos(path).ids if Path(path).is_file() else []
 
 
 # ----------------------------------------------------------------------------- writing
+
+
+def _stored(value):
+    """An attribute value as HDF5 stores it: a scalar as it is, anything else as strict JSON text."""
+    return value if isinstance(value, (str, int, float, bool, np.number)) else dumps(value, indent=None)
 
 
 def _write_header(f: h5py.File, header: Header) -> None:
@@ -309,7 +351,7 @@ def _write_header(f: h5py.File, header: Header) -> None:
                     "label_names": list(LABEL_NAMES), "finger_force_names": list(FINGER_FORCE_NAMES),
                     "object_pose_fields": list(OBJECT_POSE_FIELDS), "tactile_axes": list(TACTILE_AXES)})
     for key, value in header.attrs.items():
-        f.attrs[key] = value if isinstance(value, (str, int, float, bool, np.number)) else json.dumps(value)
+        f.attrs[key] = _stored(value)
     layout = f.create_group("layout")
     layout["yaml"] = header.layout_yaml
     for key, value in header.geometry.items():
@@ -319,6 +361,7 @@ def _write_header(f: h5py.File, header: Header) -> None:
 
 
 def _write_trial(f: h5py.File, trial: Trial, num_taxels: int, path) -> None:
+    check_trial_id(path, trial.id)
     arrays = {n: np.asarray(a, np.float32 if n == "tactile" else np.float64) for n, a in trial.arrays().items()}
     check_trial(path, trial.id, {n: a.shape for n, a in arrays.items()}, num_taxels, arrays)
     g = f.create_group(f"trials/{trial.id}")
@@ -327,7 +370,7 @@ def _write_trial(f: h5py.File, trial: Trial, num_taxels: int, path) -> None:
         g.create_dataset(name, data=a, fletcher32=True, **options)  # checksum: damage is an error
     for key, value in trial.attrs.items():
         if key != "complete":
-            g.attrs[key] = value if isinstance(value, (str, int, float, bool, np.number)) else json.dumps(value)
+            g.attrs[key] = _stored(value)
     g.attrs["complete"] = True  # last: a trial without it was never finished
 
 
@@ -356,14 +399,18 @@ def _atomic(path: Path, fill) -> None:
 def write_demos(path, header: Header, trials: Iterable[Trial], base: Sequence = ()) -> Path:
     """Atomically write ``path`` holding the trials of the files ``base`` and then ``trials``.
 
-    Every base file must share the header's layout fingerprint; a trial id may appear once."""
+    Every base file must share the header's layout fingerprint; a trial id may appear once; a
+    base file's incomplete trials are left out (with the warning :func:`open_demos` gives)."""
     path = Path(path)
     bases = [Path(b) for b in base]
+    complete = {}
     for b in bases:
-        other = open_demos(b).header
-        if other.layout_fingerprint != header.layout_fingerprint:
-            raise DemoFormatError(b, f"skin layout fingerprint {other.layout_fingerprint} ({other.layout_name}) "
-                                     f"differs from {header.layout_fingerprint} ({header.layout_name})")
+        other = open_demos(b)
+        if other.header.layout_fingerprint != header.layout_fingerprint:
+            raise DemoFormatError(b, f"skin layout fingerprint {other.header.layout_fingerprint} "
+                                     f"({other.header.layout_name}) differs from {header.layout_fingerprint} "
+                                     f"({header.layout_name})")
+        complete[b] = set(other.ids)
 
     def fill(f):
         _write_header(f, header)
@@ -371,6 +418,8 @@ def write_demos(path, header: Header, trials: Iterable[Trial], base: Sequence = 
         for b in bases:
             with _open(b) as src, _guard(b):
                 for tid, g in _trial_groups(src, b).items():
+                    if tid not in complete[b]:
+                        continue
                     if tid in seen:
                         raise DemoFormatError(b, "trial id appears twice in the merge", tid)
                     seen.add(tid)

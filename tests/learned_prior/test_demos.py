@@ -98,7 +98,6 @@ def _edit(path, trial, fn):
     (lambda g: g.__delitem__("tactile"), "missing dataset\\(s\\) tactile"),
     (lambda g: (g.__delitem__("q_measured"), g.create_dataset("q_measured", data=np.zeros((50, 15)))),
      "q_measured: expected shape \\(50, 16\\), got \\(50, 15\\)"),
-    (lambda g: g.attrs.__delitem__("complete"), "incomplete"),
 ])
 def test_structural_problems_name_file_and_trial(small_file, edit, message):
     _edit(small_file, "sponge/0001", edit)
@@ -201,3 +200,56 @@ def test_merging_demos_keeps_every_trial_and_checks_layouts(tmp_path, small_file
     shutil.copy(other, tmp_path / "copy.h5")
     with pytest.raises(DemoFormatError, match="fingerprint 0123456789abcdef .* differs from fedcba9876543210"):
         demos.merge_demos(tmp_path / "all.h5", foreign, [tmp_path / "copy.h5"])
+
+
+def test_an_incomplete_trial_is_skipped_with_a_warning_and_the_others_stay(small_file, tmp_path):
+    _edit(small_file, "sponge/0001", lambda g: g.attrs.__delitem__("complete"))
+    with pytest.warns(demos.IncompleteTrialWarning, match=r"demos\.h5: trial sponge/0001: incomplete .*skipped"):
+        d = load_demos(small_file)
+    assert d.ids == ["purse/0000", "sponge/0000"] and len(d["sponge/0000"].time) == 50
+    with pytest.raises(DemoFormatError, match="no trial 'sponge/0001'"):
+        d["sponge/0001"]
+    with pytest.warns(demos.IncompleteTrialWarning):
+        merged = write_demos(tmp_path / "again.h5", small_header(), [make_trial(k=1, seed=1)], base=[small_file])
+    assert load_demos(merged).ids == ["purse/0000", "sponge/0000", "sponge/0001"]  # its slot is free again
+
+
+def test_a_nested_group_from_a_slash_in_an_object_name_does_not_hide_the_good_trials(small_file):
+    """What ``import-demos --object x/y`` once wrote: /trials/x/y/0000, read as a trial "x/y"."""
+    with h5py.File(small_file, "a") as f:
+        src = f["trials/sponge/0000"]
+        f.create_group("trials/x/y")
+        f.copy(src, f["trials/x/y"], name="0000")
+    with pytest.warns(demos.IncompleteTrialWarning, match="trial x/y: incomplete"):
+        assert load_demos(small_file).ids == ["purse/0000", "sponge/0000", "sponge/0001"]
+
+
+def test_a_damaged_complete_trial_is_still_an_error(small_file):
+    _edit(small_file, "sponge/0001", lambda g: g.__delitem__("labels"))
+    with pytest.raises(DemoFormatError, match="trial sponge/0001: missing dataset\\(s\\) labels"):
+        load_demos(small_file)
+
+
+@pytest.mark.parametrize("name", ["x/y", "", "..", "../..", "a b", "-dash"])
+def test_trial_ids_and_written_trials_take_only_names(tmp_path, name):
+    from plant.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"trial id: object: expected a name .*got " + repr(name).replace(".", r"\.")):
+        trial_id(name, 0)
+    trial = make_trial()
+    trial.id = f"{name}/0000"
+    with pytest.raises(DemoFormatError, match=r"trial .*expected an id OBJECT/NNNN"):
+        write_demos(tmp_path / "d.h5", small_header(), [trial])
+    assert not (tmp_path / "d.h5").exists()
+    with pytest.raises(ValueError, match="index: expected an integer >= 0, got -1"):
+        trial_id("sponge", -1)
+    with pytest.raises(ConfigError, match="got None"):
+        trial_id(None, 0)
+
+
+def test_metadata_is_stored_as_strict_json(tmp_path):
+    trial = make_trial()
+    trial.attrs["scenario"] = {"duration": float("nan"), "limits": [1.0, float("inf")]}
+    d = load_demos(write_demos(tmp_path / "d.h5", small_header(extra={"gap": float("nan")}), [trial]))
+    assert d[0].attrs["scenario"] == '{"duration": null, "limits": [1.0, null]}'
+    assert d.header.attrs["extra"] == '{"gap": null}'
