@@ -26,6 +26,14 @@ in ``TrainConfig.plugins`` (``--plugin``), imported first:
 setting and skin layout, or an error) and runs the remaining epochs, restoring the optimizer,
 the RNG states and the best-so-far, so an interrupted run continues as if it had not stopped.
 
+**An earlier run's folder.** A ``DIR`` that holds ``best.pt``, ``last.pt`` or ``metrics.csv``
+is refused unless ``resume`` (continue its ``last.pt``) or ``force`` (replace it: those files
+and the TensorBoard events are removed before anything else runs, so an interrupted run leaves
+nothing that looks like its own). The settings are checked first (:func:`check_settings`:
+epochs and batch >= 1, a finite lr > 0, ...), and a model too large for the device's memory is
+refused before it is built. The summary names only files that exist (None otherwise) and holds
+no NaN or inf (None instead).
+
 **On a CPU the paper's lr does not converge in reach**: the paper trained 5,000 epochs at
 lr 1e-5 on a V100, and model I's first FC layer alone makes a CPU epoch slow. For a CPU run use
 gcn-compact with ``--lr 1e-3`` and tens of epochs; ``--device auto`` (the default) uses CUDA
@@ -37,6 +45,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import os
 import random
 import sys
 import time
@@ -48,14 +57,27 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from learned_prior.checkpoint import CheckpointError, layout_info, make_checkpoint, read_checkpoint, write_checkpoint
+from learned_prior.checkpoint import (
+    CheckpointError,
+    check_state,
+    expected_state_shapes,
+    layout_info,
+    make_checkpoint,
+    read_checkpoint,
+    state_shapes,
+    write_checkpoint,
+)
 from learned_prior.demos import load_demos, trial_id
 from learned_prior.models import STD_FLOOR
 from learned_prior.preprocess import PreprocessConfig, Samples, Split, build_split
-from learned_prior.registry import build_model, load_plugins, registered
+from learned_prior.registry import build_model, load_plugins, make_config, registered
+from plant.config import ConfigError, check_range
+from plant.jsonio import strict
 from plant.skin_layout import load_layout, parse_layout
 
 CSV_FIELDS = ("epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds")
+RUN_FILES = ("best.pt", "last.pt", "metrics.csv")  # what makes a folder an earlier run's
+MAX_SEED = 2**32 - 1
 
 
 @dataclass
@@ -71,6 +93,7 @@ class TrainConfig:
     use_labels: bool = True
     seed: int = 0
     resume: bool = False
+    force: bool = False  # replace an earlier run's files in ``out`` (not with ``resume``)
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     progress: bool = True
     tensorboard: bool = True
@@ -84,6 +107,100 @@ class TrainConfig:
         d["betas"] = list(self.betas)
         d["model_overrides"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.model_overrides.items()}
         return d
+
+
+def _integer(value, name: str, low: int, high: Optional[int] = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low or \
+            (high is not None and value > high):
+        span = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ConfigError("train", name, f"expected an integer {span}, got {value!r}")
+
+
+def check_settings(cfg: TrainConfig) -> None:
+    """ConfigError ``train: KEY: problem (got VALUE)`` for a setting no run can use."""
+    _integer(cfg.epochs, "epochs", 1)
+    _integer(cfg.batch, "batch", 1)
+    _integer(cfg.seed, "seed", 0, MAX_SEED)
+    if cfg.threads is not None:
+        _integer(cfg.threads, "threads", 1, 4096)
+    check_range(cfg.lr, 0.0, math.inf, "train", "lr", low_open=True)
+    check_range(cfg.eps, 0.0, 1.0, "train", "eps", low_open=True)
+    if len(cfg.betas) != 2:
+        raise ConfigError("train", "betas", f"expected two numbers in [0, 1), got {cfg.betas!r}")
+    for i, beta in enumerate(cfg.betas):
+        if check_range(beta, 0.0, 1.0, "train", f"betas[{i}]") >= 1.0:
+            raise ConfigError("train", f"betas[{i}]", f"expected a number in [0, 1), got {beta!r}")
+    if cfg.resume and cfg.force:
+        raise ConfigError("train", "force", "--resume continues the earlier run and --force replaces it: give one")
+
+
+def claim_run_dir(out: Path, resume: bool = False, force: bool = False) -> Path:
+    """Make ``out`` this run's folder (see the module docstring): refuse an earlier run's files
+    unless ``resume`` (with its ``last.pt``) or ``force`` (remove them first)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("train", "--out", f"expected a folder, got the file {str(out)!r}")
+    earlier = [name for name in RUN_FILES if (out / name).exists()]
+    if force:
+        for name in earlier:
+            (out / name).unlink()
+        for events in (out / "tensorboard").glob("events.out.tfevents.*"):
+            events.unlink()
+    elif resume and not (out / "last.pt").exists() and "best.pt" in earlier:
+        raise ConfigError("train", "--out", f"{str(out)!r} holds an earlier run's best.pt but no last.pt to "
+                                            f"continue: pass --force to replace it, or choose another folder")
+    elif earlier and not resume:
+        raise ConfigError("train", "--out", f"{str(out)!r} holds an earlier run's {', '.join(earlier)}: pass "
+                                            f"--resume to continue it, --force to replace it, or choose another "
+                                            f"folder")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def check_model_fits(cfg: TrainConfig, layout, device: torch.device) -> None:
+    """ConfigError unless the model's fp32 weights, gradients and Adam moments (4 copies) fit
+    the device's memory; sized on the ``meta`` device, nothing allocated."""
+    shapes = expected_state_shapes(make_config(cfg.model, layout.num_taxels, cfg.use_labels, **cfg.model_overrides))
+    if shapes is None:  # a model that cannot be sized without building it
+        return
+    values = sum(math.prod(shape) for shape in shapes.values())
+    if device.type == "cuda":
+        memory = torch.cuda.get_device_properties(device).total_memory
+    else:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if 4 * 4 * values > memory:
+        fields = ", ".join(f"{k}={v!r}" for k, v in cfg.model_overrides.items())
+        raise ConfigError("train", "model", f"{cfg.model}{f' with {fields}' if fields else ''} holds {values:.3g} "
+                                            f"values ({4 * values / 1e9:.3g} GB in fp32; training needs about 4 "
+                                            f"times that), more than the {memory / 1e9:.3g} GB of {device}")
+
+
+def check_resumable(ckpt: dict, path: Path, model: torch.nn.Module) -> None:
+    """CheckpointError naming ``path`` unless ``ckpt`` holds what resuming ``model`` needs: the
+    same config, weights of its shapes, the optimizer and RNG states and an epoch."""
+    config = model.config.to_dict() if hasattr(model.config, "to_dict") else dataclasses.asdict(model.config)
+    saved = ckpt["model"]
+    differs = [k for k in config if k != "description" and _plain_value(saved.get(k)) != _plain_value(config[k])]
+    if differs:
+        k = differs[0]
+        raise CheckpointError(f"{path}: cannot resume: it holds {k} {saved.get(k)!r} (requested {config[k]!r})")
+    check_state(ckpt["state_dict"], state_shapes(model), path, model.config.name)
+    for key, kind in (("optimizer", dict), ("rng", dict), ("epoch", int)):
+        if not isinstance(ckpt.get(key), kind) or isinstance(ckpt.get(key), bool):
+            raise CheckpointError(f"{path}: cannot resume: {key} is {_short(ckpt.get(key))}, expected a "
+                                  f"{kind.__name__} (a best.pt holds no optimizer state: resume from last.pt)")
+
+
+def _plain_value(value):
+    return [_plain_value(v) for v in value] if isinstance(value, (list, tuple)) else value
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:60] + "..."
+
+
+def _existing(path: Path) -> Optional[str]:
+    return str(path) if path.is_file() else None
 
 
 def resolve_device(name: str) -> torch.device:
@@ -220,14 +337,15 @@ def _tensorboard(out: Path, enabled: bool):
 def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=print) -> dict:
     """Train (or resume) per ``cfg``; ``split`` and ``layout`` replace reading ``cfg.data``.
 
-    Returns a summary: best_val, best_epoch, epochs_run, last_epoch, paths, sizes."""
+    Returns a summary: best_val, best_epoch, epochs_run, last_epoch, paths (None: not written),
+    sizes; strict (no NaN or inf)."""
+    check_settings(cfg)
     load_plugins(cfg.plugins)
     registered(cfg.model)  # KeyError naming the registered models
+    device = resolve_device(cfg.device)
+    out = claim_run_dir(Path(cfg.out), cfg.resume, cfg.force)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    device = resolve_device(cfg.device)
     if split is None:
         if cfg.data is None:
             raise ValueError("no data: give TrainConfig.data (a demos.h5, or a list of them) or a split")
@@ -245,6 +363,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     np.random.seed(cfg.seed % 2**32)
     torch.manual_seed(cfg.seed)
     generator = torch.Generator().manual_seed(cfg.seed)
+    check_model_fits(cfg, layout, device)
     model = build_model(cfg.model, layout, cfg.use_labels, **cfg.model_overrides)
     train_set, val_set = _Tensors(split.train, device), _Tensors(split.validation, device)
     model.set_normalization(train_set.tactile.cpu(), train_set.joints.cpu(), train_set.target.cpu())
@@ -275,6 +394,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
             problems.append("another train/validation split (other data or --seed?)")
         if problems:
             raise CheckpointError(f"{last_path}: cannot resume: it holds " + "; ".join(problems))
+        check_resumable(ckpt, last_path, model)
         model.load_state_dict(ckpt["state_dict"])
         optimizer.load_state_dict(ckpt["optimizer"])
         for group in optimizer.param_groups:  # an explicit --lr on resume wins
@@ -340,8 +460,9 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     finally:
         if writer is not None:
             writer.close()
-    return {"model": cfg.model, "use_labels": cfg.use_labels, "layout": layout_info(layout),
-            "parameters": sum(p.numel() for p in model.parameters()), "device": str(device), "epochs_run": epochs_run,
-            "last_epoch": start - 1 + epochs_run, "best_val": best_val, "best_epoch": best_epoch,
-            "train_samples": len(split.train), "validation_samples": len(split.validation),
-            "best": str(best_path), "last": str(last_path), "metrics": str(csv_path)}
+    return strict({"model": cfg.model, "use_labels": cfg.use_labels, "layout": layout_info(layout),
+                   "parameters": sum(p.numel() for p in model.parameters()), "device": str(device),
+                   "epochs_run": epochs_run, "last_epoch": start - 1 + epochs_run, "best_val": best_val,
+                   "best_epoch": best_epoch or None, "train_samples": len(split.train),
+                   "validation_samples": len(split.validation), "best": _existing(best_path),
+                   "last": _existing(last_path), "metrics": _existing(csv_path)})

@@ -172,8 +172,10 @@ def test_cli_fc_widths_replace_the_models_head(tmp_path, layout, capsys):
     capsys.readouterr()
     ckpt = read_checkpoint(tmp_path / "run" / "last.pt")
     assert list(ckpt["model"]["fc"]) == [8, 4] and list(ckpt["model"]["gcn"]) == [14, 28, 56]
-    with pytest.raises(SystemExit, match="--fc"):
+    with pytest.raises(SystemExit) as info:
         main(["train", "--model", "model-iii", "--fc", "8,x", "--out", str(tmp_path / "bad"), *common])
+    assert info.value.code == 2 and "argument --fc: expected comma-separated integers >= 1, got '8,x'" in \
+        capsys.readouterr().err
 
 
 @pytest.mark.parametrize("conv, options", [("GraphConv", {}), ("ChebConv", {"K": 2})])
@@ -253,3 +255,134 @@ def test_cli_trains_a_plugin_files_model_and_a_conv_by_name(tmp_path, layout, ca
     assert "missing.py': no such file" in capsys.readouterr().err
     assert main(["train", "--conv", "NoSuchConv", "--out", str(tmp_path / "bad"), *common]) == 2
     assert "unknown graph convolution 'NoSuchConv'" in capsys.readouterr().err
+
+
+@pytest.fixture
+def tiny_data(tmp_path, layout):
+    mine = subset_layout(layout, {"index_DP", "thumb_DP", "palm_0"}, "tiny")
+    return write_demos(tmp_path / "demos.h5", Header.from_layout(mine), trials(mine.num_taxels, 4))
+
+
+def _cli(tmp_path, data, *extra):
+    return ["train", "--data", str(data), "--out", str(tmp_path / "run"), "--lr", "1e-3", "--batch", "200",
+            "--fc", "8", "--no-progress", "--device", "cpu", *extra]
+
+
+def _strict_json(text):
+    def refuse(token):
+        raise AssertionError(f"non-standard JSON token {token}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_cli_train_refuses_an_earlier_runs_files_unless_resume_or_force(tmp_path, tiny_data, capsys):
+    from hybrid_ctrl.cli import main
+
+    out = tmp_path / "run"
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "1")) == 0
+    capsys.readouterr()
+    before = {name: (out / name).read_bytes() for name in ("best.pt", "last.pt", "metrics.csv")}
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "2")) == 2
+    assert f"error: train: --out: '{out}' holds an earlier run's best.pt, last.pt, metrics.csv: pass --resume " \
+           f"to continue it, --force to replace it" in capsys.readouterr().err
+    assert {name: (out / name).read_bytes() for name in before} == before  # untouched
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "1", "--seed", "3", "--force")) == 0
+    assert _strict_json(capsys.readouterr().out)["epochs_run"] == 1
+    assert [int(r["epoch"]) for r in _rows(out / "metrics.csv")] == [1]
+    assert read_checkpoint(out / "last.pt")["training"]["seed"] == 3  # the new run's
+    with pytest.raises(SystemExit) as info:
+        main(_cli(tmp_path, tiny_data, "--resume", "--force"))
+    assert info.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
+    (out / "last.pt").unlink()
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "2", "--resume")) == 2
+    assert "holds an earlier run's best.pt but no last.pt to continue" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--epochs", "0", "expected an integer >= 1, got '0'"),
+    ("--batch", "0", "expected an integer >= 1, got '0'"),
+    ("--lr", "nan", "expected a finite number in (0, inf], got 'nan'"),
+    ("--lr", "0", "expected a finite number in (0, inf], got '0'"),
+    ("--threads", "0", "expected an integer in [1, 4096], got '0'"),
+    ("--seed", "-1", "expected an integer in [0, 4294967295], got '-1'"),
+    ("--fc", "8,0", "expected comma-separated integers >= 1, got '8,0'"),
+    ("--conv-option", "K", "expected KEY=VALUE, got 'K'"),
+    ("--conv-option", "K=[", "expected KEY=VALUE with a YAML value, got 'K=['"),
+])
+def test_cli_train_numbers_are_checked_as_parsed(tmp_path, tiny_data, capsys, flag, value, message):
+    from hybrid_ctrl.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(_cli(tmp_path, tiny_data, flag, value))
+    assert info.value.code == 2 and f"argument {flag}: {message}" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("epochs", 0, "train: epochs: expected an integer >= 1, got 0"),
+    ("batch", 0, "train: batch: expected an integer >= 1, got 0"),
+    ("lr", float("inf"), "train: lr: expected a finite number in (0, inf], got inf"),
+    ("betas", (0.9, 1.0), "train: betas[1]: expected a number in [0, 1), got 1.0"),
+    ("resume", True, "train: force: --resume continues the earlier run and --force replaces it"),
+])
+def test_train_settings_are_checked_before_anything_is_written(tmp_path, split, layout, field, value, message):
+    from plant.config import ConfigError
+
+    cfg = _config(tmp_path / "run", force=True, **{field: value}) if field == "resume" else \
+        _config(tmp_path / "run", **{field: value})
+    with pytest.raises(ConfigError) as info:
+        train(cfg, split, layout, log=lambda *a: None)
+    assert str(info.value).startswith(message)
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_run_that_writes_no_best_pt_reports_none_and_strict_json(tmp_path, tiny_data, capsys):
+    """lr 1e30 diverges in the first step: no validation loss improves on inf, so no best.pt."""
+    from hybrid_ctrl.cli import main
+
+    assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "run"), "--lr", "1e30", "--batch", "8",
+                 "--fc", "8", "--no-progress", "--device", "cpu", "--epochs", "1"]) == 0
+    summary = _strict_json(capsys.readouterr().out)
+    assert not (tmp_path / "run" / "best.pt").exists()
+    assert summary["best"] is None and summary["best_val"] is None and summary["best_epoch"] is None
+    assert summary["last"] == str(tmp_path / "run" / "last.pt")
+
+
+def test_cli_train_other_bad_inputs_are_errors_not_tracebacks(tmp_path, tiny_data, capsys):
+    from hybrid_ctrl.cli import main
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "1", "--out", str(afile))) == 2
+    assert f"error: train: --out: expected a folder, got the file '{afile}'" in capsys.readouterr().err
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "1", "--fc", "200000,200000")) == 2
+    err = capsys.readouterr().err
+    assert "error: train: model: gcn-compact with fc=(200000, 200000) holds 4.01e+10 values (160 GB in fp32" in err
+    assert not (tmp_path / "run" / "last.pt").exists()
+
+    run = tmp_path / "run"
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "1")) == 0
+    capsys.readouterr()
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "2", "--resume", "--fc", "4")) == 2  # another head
+    assert f"error: {run / 'last.pt'}: cannot resume: it holds fc [8] (requested [4])" in capsys.readouterr().err
+    (run / "best.pt").replace(run / "last.pt")  # a best.pt holds no optimizer state
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "2", "--resume")) == 2
+    assert "cannot resume: optimizer is None, expected a dict" in capsys.readouterr().err
+
+
+def test_cli_analyze_features_refuses_an_earlier_pca_json_unless_force(tmp_path, tiny_data, capsys):
+    from hybrid_ctrl.cli import main
+
+    assert main(_cli(tmp_path, tiny_data, "--epochs", "1")) == 0
+    out = tmp_path / "features"
+    command = ["analyze-features", "--checkpoint", str(tmp_path / "run" / "last.pt"), "--data", str(tiny_data),
+               "--out", str(out), "--trials", "all", "--last-steps", "5"]
+    assert main(command) == 0
+    capsys.readouterr()
+    before = (out / "pca.json").read_bytes()
+    _strict_json(before.decode())
+    assert main(command + ["--last-steps", "6"]) == 2
+    assert f"error: analyze-features: out: '{out}' holds an earlier pca.json: pass force (--force)" in \
+        capsys.readouterr().err
+    assert (out / "pca.json").read_bytes() == before
+    assert main(command + ["--last-steps", "6", "--force"]) == 0
+    assert _strict_json(capsys.readouterr().out)["last_steps"] == 6
