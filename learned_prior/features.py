@@ -24,7 +24,6 @@ perfectly tight clusters, about 0 for none).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Iterable, List, Sequence
 
@@ -35,6 +34,8 @@ from learned_prior.checkpoint import load_checkpoint
 from learned_prior.demos import load_demos
 from learned_prior.preprocess import PreprocessConfig, preprocess_trial
 from learned_prior.train import layout_from_demos
+from plant.config import ConfigError
+from plant.jsonio import write_json_atomic
 
 FINGER_COLOURS = {"index": "tab:blue", "middle": "tab:purple", "ring": "tab:red", "thumb": "tab:green",
                   "palm": "tab:brown"}
@@ -135,11 +136,19 @@ def plot_pca(coords: np.ndarray, fingers: Sequence[str], segments: Sequence[str]
 
 
 def analyze(checkpoint, data, out, last_steps: int = 45, trials: str = "train", layer: int = -1,
-            batch: int = 256) -> dict:
+            batch: int = 256, force: bool = False) -> dict:
     """PCA of ``checkpoint``'s graph layer ``layer`` on the final postures of ``data``'s trials.
 
     ``trials``: "train" (the checkpoint's training trials found in the file; all trials when
-    the checkpoint records none), "validation", or "all". Writes out/pca.png, out/pca.json."""
+    the checkpoint records none), "validation", or "all". Writes out/pca.png and out/pca.json
+    (strict JSON, atomically); an ``out`` holding an earlier pca.json is a ConfigError unless
+    ``force``."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("analyze-features", "out", f"expected a folder, got the file {str(out)!r}")
+    if (out / "pca.json").exists() and not force:
+        raise ConfigError("analyze-features", "out", f"{str(out)!r} holds an earlier pca.json: pass force "
+                                                     f"(--force) to replace it, or choose another folder")
     demos = load_demos(data)
     layout = layout_from_demos(demos)
     model, ckpt = load_checkpoint(checkpoint, layout)
@@ -161,7 +170,6 @@ def analyze(checkpoint, data, out, last_steps: int = 45, trials: str = "train", 
     chunks = final_posture_tactile((demos[t] for t in ids), last_steps, cfg)
     gram, samples, channels = node_gram(model, chunks, layer, batch)
     coords, ratio = pca_from_gram(gram)
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     layer_index = range(len(model.config.gcn))[layer]
     title = (f"{model.config.name}, graph layer {layer_index + 1}/{len(model.config.gcn)}: "
@@ -178,5 +186,5 @@ def analyze(checkpoint, data, out, last_steps: int = 45, trials: str = "train", 
                          "patch": str(layout.patches[k]), "pc1": float(coords[k, 0]), "pc2": float(coords[k, 1])}
                         for k in range(layout.num_taxels)],
               "png": str(png)}
-    (out / "pca.json").write_text(json.dumps(result, indent=1))
+    write_json_atomic(out / "pca.json", result, indent=1)
     return result

@@ -5,19 +5,19 @@
 
 As the paper's Fig. 7: the last 45 preprocessed steps of each trial (default: the checkpoint's
 training trials) through the graph layers, compressed along (steps x trials x filters) to 2 PCs
-per node. Writes DIR/pca.png (colour = finger, marker = segment) and DIR/pca.json.
-See ``learned_prior.features``.
+per node. Writes DIR/pca.png (colour = finger, marker = segment) and DIR/pca.json (strict
+JSON); a DIR holding an earlier pca.json is refused unless ``--force``. See ``learned_prior.features``.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 
 from hybrid_ctrl.cli_args import integer
 from learned_prior.checkpoint import CheckpointError
 from learned_prior.demos import DemoFormatError
 from learned_prior.features import analyze
+from plant.jsonio import dumps
 
 
 def add_parser(subparsers) -> None:
@@ -28,15 +28,17 @@ def add_parser(subparsers) -> None:
     p.add_argument("--last-steps", type=integer(1), default=45, help="final-posture steps per trial (paper: 45)")
     p.add_argument("--trials", default="train", choices=("train", "validation", "all"))
     p.add_argument("--layer", type=integer(-1, 64), default=-1, help="graph layer, 0-based (-1: the last, as the paper)")
+    p.add_argument("--force", action="store_true", help="replace an earlier pca.json and pca.png in --out")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     try:
-        result = analyze(args.checkpoint, args.data, args.out, args.last_steps, args.trials, args.layer)
-    except (DemoFormatError, CheckpointError, ValueError, IndexError) as error:
+        result = analyze(args.checkpoint, args.data, args.out, args.last_steps, args.trials, args.layer,
+                         force=args.force)
+    except (DemoFormatError, CheckpointError, ValueError, IndexError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     brief = {k: v for k, v in result.items() if k != "nodes"}
-    print(json.dumps(brief, indent=2))
+    print(dumps(brief))
     return 0

@@ -1,6 +1,9 @@
 """``hybrid-ctrl plot-demo``: a trial's joint and tactile trajectories as a PNG.
 
     hybrid-ctrl plot-demo demos.h5 --trial ID_OR_INDEX --out trial.png
+
+``--out`` ends in .png, .pdf or .svg (else an argparse error, exit 2); an unreadable file or a
+trial that is not in it is ``error: FILE: ...``, exit 2.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     try:
         out = plot_trial(args.path, args.trial, args.out)
-    except DemoFormatError as error:
+    except (DemoFormatError, OSError) as error:  # OSError: --out not writable
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(f"wrote {out}")
