@@ -226,6 +226,10 @@ def check_state(state: Mapping[str, torch.Tensor], expected: Mapping[str, Tuple[
                 name: str) -> None:
     """CheckpointError naming ``path``, the key and both shapes unless the stored ``state``
     has exactly the keys of ``expected`` (a model's :func:`state_shapes`) with those shapes."""
+    for key, shape in expected.items():
+        if key in state and tuple(state[key].shape) != tuple(shape):
+            raise CheckpointError(f"{path}: state_dict[{key!r}]: stored shape {list(state[key].shape)}, but "
+                                  f"the stored model config gives {list(shape)}")
     missing = [k for k in expected if k not in state]
     if missing:
         raise CheckpointError(f"{path}: state_dict lacks {len(missing)} key(s) of model {name!r}, first "
@@ -234,10 +238,6 @@ def check_state(state: Mapping[str, torch.Tensor], expected: Mapping[str, Tuple[
     if unexpected:
         raise CheckpointError(f"{path}: state_dict has {len(unexpected)} key(s) that model {name!r} lacks, "
                               f"first {unexpected[0]!r} (stored shape {list(state[unexpected[0]].shape)})")
-    for key, shape in expected.items():
-        if tuple(state[key].shape) != tuple(shape):
-            raise CheckpointError(f"{path}: state_dict[{key!r}]: stored shape {list(state[key].shape)}, but "
-                                  f"the stored model config gives {list(shape)}")
 
 
 def expected_state_shapes(config) -> Optional[Dict[str, Tuple[int, ...]]]:
