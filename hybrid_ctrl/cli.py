@@ -19,10 +19,11 @@ import hybrid_ctrl.commands as package
 from hybrid_ctrl.cli_args import add_policy_args, add_scenario_args, integer, scenario_from_args
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.scenario import CONTROLLERS
-from hybrid_ctrl.summary import claim_output_dir, strict
+from hybrid_ctrl.summary import claim_output_dir
 from learned_prior.models import describe_models
 from plant.config import ConfigError
 from plant.hand_model import joint_table
+from plant.jsonio import strict
 from plant.meshcat_skin import start_meshcat
 from plant.objects import load_catalog
 from plant.skin_layout import available_layouts, load_layout

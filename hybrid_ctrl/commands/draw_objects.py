@@ -7,8 +7,8 @@ pass it to ``collect``, ``evaluate`` or ``dagger`` with ``--catalog drawn.yaml -
 """
 
 from hybrid_ctrl.cli_args import integer, output_file
-from hybrid_ctrl.summary import write_text_atomic
 from plant.families import FAMILIES_PATH, catalog_yaml, draw_catalog, load_families
+from plant.jsonio import write_text_atomic
 from plant.objects import load_catalog
 
 

@@ -29,12 +29,12 @@ from pydrake.common.yaml import yaml_dump_typed
 
 from hybrid_ctrl.demos.collect import CollectConfig, collect
 from hybrid_ctrl.scenario import Scenario, load_scenario, validate
-from hybrid_ctrl.summary import write_json_atomic, write_text_atomic
 from hybrid_ctrl.trials import long_excursions, mean_present, median_present, run_trials
 from learned_prior.preprocess import PreprocessConfig
 from learned_prior.train import TrainConfig, train
 from plant.config import ConfigError
 from plant.families import catalog_yaml, draw_catalog, load_families
+from plant.jsonio import write_json_atomic, write_text_atomic
 from plant.objects import Catalog, load_catalog
 
 matplotlib.use("Agg")

@@ -9,8 +9,8 @@ from typing import Dict, List, Optional
 
 from hybrid_ctrl.controller import load_safety_limits
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
-from hybrid_ctrl.summary import write_json_atomic
 from hybrid_ctrl.trials import long_excursions, max_present, mean_present, median_present, run_trials
+from plant.jsonio import write_json_atomic
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
