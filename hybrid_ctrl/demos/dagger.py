@@ -135,7 +135,9 @@ def _train_round(cfg: DaggerConfig, r: int) -> Path:
     if policy.is_file():
         return policy
     data = [str(round_dir(cfg, k) / "data.h5") for k in range(r + 1)]
+    resume = (here / "train" / "last.pt").is_file()  # an interrupted training continues
     train(TrainConfig(model=cfg.model, data=data, out=str(here / "train"), epochs=cfg.epochs, lr=cfg.lr,
+                      resume=resume, force=not resume,
                       batch=cfg.batch, seed=cfg.seed + r, progress=cfg.progress, threads=cfg.threads,
                       tensorboard=False, model_overrides={"residual": True},
                       preprocess=PreprocessConfig(seed=cfg.seed + r, target_source="q_commanded",
