@@ -2,8 +2,10 @@
 
 Every *decoder* outputs a ``stamp`` vector ``[received, utime_s, valid]``: ``received`` 1 once
 any message arrived, ``utime_s`` the message's ``utime`` in seconds, ``valid`` 1 when the
-latest message decoded and matches what the receiver expects (16 joints; the skin layout's
-fingerprint and taxel count). The watchdog (:mod:`plant.watchdog`) reads only stamps.
+latest message decoded, matches what the receiver expects (16 joints; the skin layout's
+fingerprint and taxel count) and holds only finite numbers (a NaN or inf in any field makes
+the message invalid: a fault of its stream, as a stale one is). The watchdog
+(:mod:`plant.watchdog`) reads only stamps.
 
 Joint vectors on the project side are in project order; messages are in the driver's order
 (:class:`plant.joint_order.JointOrder`).
@@ -57,7 +59,10 @@ class AllegroStatusDecoder(LeafSystem):
         return (_ok(msg) and msg.num_joints == NUM_JOINTS
                 and len(msg.joint_position_measured) == NUM_JOINTS
                 and len(msg.joint_velocity_estimated) == NUM_JOINTS
-                and len(msg.joint_position_commanded) == NUM_JOINTS)
+                and len(msg.joint_position_commanded) == NUM_JOINTS
+                and bool(np.isfinite(msg.joint_position_measured).all())
+                and bool(np.isfinite(msg.joint_velocity_estimated).all())
+                and bool(np.isfinite(msg.joint_position_commanded).all()))
 
     def _state(self, context, output):
         msg = self._msg.Eval(context)
@@ -154,8 +159,8 @@ class AllegroCommandDecoder(LeafSystem):
 
 class SkinFrameDecoder(LeafSystem):
     """``lcmt_skin_frame`` -> ``tactile`` (3N) and ``stamp``. A frame whose layout fingerprint
-    or taxel count differs from the expected layout, or that did not decode, gives zeros and
-    ``valid`` = 0: never a mis-shaped or mis-ordered vector."""
+    or taxel count differs from the expected layout, that holds a non-finite force, or that did
+    not decode, gives zeros and ``valid`` = 0: never a mis-shaped, mis-ordered or NaN vector."""
 
     def __init__(self, num_taxels: int, fingerprint: str):
         super().__init__()
@@ -167,7 +172,8 @@ class SkinFrameDecoder(LeafSystem):
 
     def _valid(self, msg) -> bool:
         return (_ok(msg) and msg.layout_fingerprint == self._fingerprint
-                and msg.num_taxels == self._n and np.size(msg.force) == 3 * self._n)
+                and msg.num_taxels == self._n and np.size(msg.force) == 3 * self._n
+                and bool(np.isfinite(msg.values()).all()))
 
     def _calc(self, context, output):
         msg = self._msg.Eval(context)

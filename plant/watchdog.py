@@ -23,11 +23,11 @@ bit   name                meaning
 1     STATUS_MISSING      no status yet, or fewer than recover_messages since start
 2     STATUS_STALE        latest valid status older than max_status_age
 4     STATUS_GAP          recovering from a gap / clock jump / invalid message
-8     STATUS_INVALID      latest status malformed (not 16 joints, undecodable)
+8     STATUS_INVALID      latest status malformed (not 16 joints, undecodable, NaN or inf)
 16    TACTILE_MISSING     as above, tactile stream
 32    TACTILE_STALE
 64    TACTILE_GAP
-128   TACTILE_LAYOUT      latest frame has another layout fingerprint or size
+128   TACTILE_LAYOUT      latest frame has another layout fingerprint or size, or a NaN or inf
 ====  ==================  ===================================================
 
 Ages are seconds since the last valid message (since the start while none arrived).
