@@ -184,7 +184,7 @@ def _spec_of(name: str, entry: ObjectEntry, source: str) -> ObjectSpec:
     dims = _dims(entry.shape, source, key)
     if len(entry.colour) != 4:
         raise ConfigError(source, f"{key}.colour", f"expected [r, g, b, a], got {entry.colour!r}")
-    colour = tuple(check_range(c, 0.0, 1.0, source, f"{key}.colour") for c in entry.colour)
+    colour = tuple(check_range(c, 0.0, 1.0, source, f"{key}.colour[{i}]") for i, c in enumerate(entry.colour))
     low, high, unit = RANGES["dissipation"]
     return ObjectSpec(
         name=name, set=entry.set, labels=labels, shape=entry.shape.type, dims=dims,

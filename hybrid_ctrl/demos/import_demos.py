@@ -213,7 +213,7 @@ def _check_angles(q: np.ndarray, source: str, name: str) -> None:
     if bad.any():
         k, j = np.argwhere(bad)[0]
         raise ConfigError(source, name, f"{int(bad.sum())} value(s) outside the joint limits, first "
-                                        f"{JOINT_NAMES[j]} = {q[k, j]!r} rad at sample {k} (limits "
+                                        f"{JOINT_NAMES[j]} = {float(q[k, j])!r} rad at sample {k} (limits "
                                         f"[{lower[j] + ANGLE_TOLERANCE:.3f}, {upper[j] - ANGLE_TOLERANCE:.3f}]): "
                                         f"angles must be in radians")
 
