@@ -55,8 +55,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safety_qp.kinematics import HandKinematics
+
 FINGERS = ("index", "middle", "ring", "thumb")
 NUM_JOINTS = 16
+FORCE_JOINTS = np.arange(NUM_JOINTS).reshape(4, 4)
+"""(4, 4): the joints finger i's force depends on, row i (its own 4i..4i+3: assumption 2);
+``ForceLinearisation.gain[i, k]`` is dF_i / dq_cmd of joint
+``FORCE_JOINTS[i, k]``. The safety QP builds its force rows from this pattern
+(:class:`safety_qp.qp_rows.ForceRows`): a model with coupling between fingers widens the rows
+(e.g. all 16 joints, ``gain`` (4, 16)) here."""
 
 
 @dataclass
@@ -65,7 +73,7 @@ class ForceLinearisation:
 
     force: np.ndarray  # (4,) N, sum of the finger's taxel normal forces now
     palm: float  # N, palm normal force now (independent of the command)
-    gain: np.ndarray  # (4, 4) N/rad, row i: dF_i / dq_cmd over finger i's joints 4i..4i+3
+    gain: np.ndarray  # (4, 4) N/rad, row i: dF_i / dq_cmd over the joints FORCE_JOINTS[i] (4i..4i+3)
     share: np.ndarray  # (4,) largest taxel's share of F_i (1 where no contact)
     peak: np.ndarray  # (4,) N, largest taxel reading of each finger
     k_servo: np.ndarray  # (4,) N/m, joint servo stiffness seen at the contact (inf: none)
@@ -78,7 +86,7 @@ class ForceLinearisation:
 
     def predict(self, q_cmd: np.ndarray, q_base: np.ndarray) -> np.ndarray:
         """Predicted per-finger normal forces (clipped at 0) for command ``q_cmd``."""
-        dq = (np.asarray(q_cmd, float) - np.asarray(q_base, float)).reshape(4, 4)
+        dq = (np.asarray(q_cmd, float) - np.asarray(q_base, float))[FORCE_JOINTS]
         return np.maximum(0.0, self.force + np.einsum("ij,ij->i", self.gain, dq))
 
     def predict_total(self, q_cmd: np.ndarray, q_base: np.ndarray) -> float:
@@ -94,11 +102,7 @@ class ForceModel:
     """
 
     def __init__(self, layout, kinematics=None, kp=3.0, taxel_threshold: float = 0.01):
-        if kinematics is None:
-            from safety_qp.kinematics import HandKinematics
-
-            kinematics = HandKinematics()
-        self.kinematics = kinematics
+        self.kinematics = HandKinematics() if kinematics is None else kinematics
         self.num_taxels = len(layout.bodies)
         self.kp = np.broadcast_to(np.asarray(kp, dtype=float), (NUM_JOINTS,)).copy()
         if not np.all(self.kp > 0):
