@@ -170,12 +170,9 @@ def _add_disturbance(builder, scenario: Scenario, proposal, noise_seed: int):
 def _add_safety(builder, station_diagram, scenario: Scenario, layout, limits_object, proposal, labels,
                 initial_command: np.ndarray) -> SafetyFilter:
     """The filter between ``proposal`` and the station; held while the hardware reports a fault."""
-    keys = ("contact_memory", "force_rise_time", "free_finger_speed", "free_finger_engage",
-            "free_finger_ramp", "max_joint_speed", "contact_finger_speed")
-    safety = builder.AddNamedSystem("safety_filter", SafetyFilter(
-        layout, load_safety_limits(scenario), limits_object, horizon=scenario.safety.horizon,
-        kp=scenario.station.gains.kp, control_period=scenario.control_period,
-        initial_command=initial_command, **{key: getattr(scenario.safety, key) for key in keys}))
+    safety = builder.AddNamedSystem("safety_filter", SafetyFilter.from_config(
+        scenario.safety, layout, limits_object, kp=scenario.station.gains.kp, control_period=scenario.control_period,
+        initial_command=initial_command))
     builder.Connect(proposal, safety.GetInputPort("proposal"))
     builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), safety.GetInputPort(ports.HAND_STATE))
     builder.Connect(station_diagram.GetOutputPort(ports.HAND_TACTILE), safety.GetInputPort(ports.HAND_TACTILE))

@@ -10,7 +10,7 @@ A scenario file names only what differs from the defaults, for example::
 
 Unknown keys, wrong types and unknown names are errors naming the file, key and value.
 
-``safety`` (:class:`SafetyConfig`) puts the OSQP filter between the controller and the station;
+``safety`` (:class:`safety_qp.config.SafetyConfig`) puts the OSQP filter between the controller and the station;
 ``controller_labels_override`` gives the controller (the scripted demonstrator's grip plan) other
 labels than the object's, as ``safety.labels_override`` does for the filter (the wrong-label test);
 ``controller: policy`` drives the hand with the learned prior (:class:`learned_prior.policy.PolicySystem`,
@@ -37,47 +37,13 @@ from plant.hardware_station import HardwareConfig
 from plant.objects import SHAPES, ObjectSpec, labels_from_names, load_catalog
 from plant.skin_layout import available_layouts
 from plant.station import CONTACT_MODELS, StationConfig
-from safety_qp.limits import load_limits
+from safety_qp.config import SafetyConfig, validate_safety  # noqa: F401 (re-exported)
 from sims import scenario_path
 
 CONTROLLERS = ("scripted", "policy")
 STATION_TYPES = ("sim", "hardware")
 MAX_DURATION = 600.0  # s, the longest episode a scenario may ask for
 MAX_STEPS = 1_000_000  # simulation steps (duration / station.time_step) one episode may take
-
-
-@dataclass
-class SafetyConfig:
-    """The OSQP safety filter between the controller and the station (``safety_qp``).
-
-    ``limits``: a limits YAML (empty: the shipped ``safety_qp/data/limits.yaml``).
-    ``labels_override``: label names the filter is told instead of the object's, one of each
-    pair (e.g. ``[heavy, hard, slippery]``: the wrong-label test); the filter then uses that
-    label row alone, without the object's per-name overrides. Empty: the object's labels.
-    ``contact_memory``: seconds a finger the skin stops reading is still predicted from its last
-    reading (``safety_qp.filter``, step 3c); 0: off. ``force_rise_time``: seconds a finger's
-    (and the hand's total) force takes at the fastest to rise from 0 to its limit
-    (``safety_qp.filter``, step 4b); 0: no limit on the rise. ``free_finger_speed``: rad/s a
-    finger the skin does not read may move at while the hand presses with at least
-    ``free_finger_engage`` of the total limit (step 5b); off at or above ``max_joint_speed``;
-    ``free_finger_ramp`` (at most ``free_finger_engage``): the rate falls linearly from
-    ``max_joint_speed`` at this fraction of the total limit to ``free_finger_speed`` at the
-    engage fraction (equal, or unset: a step). A limits row's own ``free_finger_speed``,
-    ``free_finger_ramp`` and ``contact_memory`` replace these for its class (the shipped soft rows).
-    ``max_joint_speed``: rad/s, the filter's joint rate limit (times the control period per
-    tick; the Allegro's own velocity limit is 7 rad/s)."""
-
-    enabled: bool = False
-    horizon: int = 1
-    limits: str = ""
-    labels_override: List[str] = field(default_factory=list)
-    contact_memory: float = 0.0
-    force_rise_time: float = 0.2
-    free_finger_speed: float = 1.0
-    free_finger_engage: float = 0.5
-    free_finger_ramp: Optional[float] = None  # None: free_finger_engage (a step)
-    max_joint_speed: float = 7.0
-    contact_finger_speed: float = 2.0
 
 
 @dataclass
@@ -158,7 +124,7 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
                                               f"{scenario.duration / st.time_step:.0f} steps; at most {MAX_STEPS}")
     if len(st.object_position) != 2:
         raise ConfigError(source, "station.object_position", f"expected [x, y], got {st.object_position!r}")
-    _validate_safety(scenario.safety, source)
+    validate_safety(scenario.safety, source)
     if scenario.controller == "policy":
         _validate_policy(scenario, source)
     if scenario.controller_labels_override:
@@ -177,39 +143,6 @@ def _validate_scripted(scripted: ScriptedGraspConfig, source: str) -> None:
         if shape not in SHAPES:
             raise ConfigError(source, f"scripted.power_wrap_shapes[{k}]",
                               f"expected one of {', '.join(SHAPES)}, got {shape!r}")
-
-
-def _validate_safety(safety: SafetyConfig, source: str) -> None:
-    if safety.horizon < 1:
-        raise ConfigError(source, "safety.horizon", f"expected an integer >= 1, got {safety.horizon!r}")
-    if not safety.contact_memory >= 0:
-        raise ConfigError(source, "safety.contact_memory", f"expected seconds >= 0, got {safety.contact_memory!r}")
-    if not safety.free_finger_speed > 0.0:
-        raise ConfigError(source, "safety.free_finger_speed",
-                          f"expected rad/s > 0, got {safety.free_finger_speed!r}")
-    if not 0.0 <= safety.free_finger_engage:
-        raise ConfigError(source, "safety.free_finger_engage",
-                          f"expected a fraction >= 0 of the total limit, got {safety.free_finger_engage!r}")
-    if safety.free_finger_ramp is not None and not 0.0 <= safety.free_finger_ramp <= safety.free_finger_engage:
-        raise ConfigError(source, "safety.free_finger_ramp",
-                          f"expected a fraction in [0, free_finger_engage = {safety.free_finger_engage!r}] "
-                          f"of the total limit, got {safety.free_finger_ramp!r}")
-    if not 0.0 < safety.max_joint_speed <= 1e3:
-        raise ConfigError(source, "safety.max_joint_speed",
-                          f"expected rad/s in (0, 1000], got {safety.max_joint_speed!r}")
-    if not safety.contact_finger_speed > 0.0:
-        raise ConfigError(source, "safety.contact_finger_speed",
-                          f"expected rad/s > 0, got {safety.contact_finger_speed!r}")
-    if not safety.force_rise_time >= 0:
-        raise ConfigError(source, "safety.force_rise_time",
-                          f"expected seconds >= 0, got {safety.force_rise_time!r}")
-    if safety.labels_override:
-        labels_from_names(safety.labels_override, source, "safety.labels_override")
-    if safety.limits:
-        if not Path(safety.limits).is_file():
-            raise ConfigError(source, "safety.limits", f"no such limits file {safety.limits!r}")
-
-        load_limits(safety.limits)  # its own errors name the limits file, key and value
 
 
 def _validate_policy(scenario: Scenario, source: str) -> None:

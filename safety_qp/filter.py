@@ -1,7 +1,9 @@
 r"""One tick of the safety filter on plain arrays: labels -> limits, skin -> force model -> QP.
 
 :class:`SafetyCore` is what :class:`safety_qp.system.SafetyFilter` runs at every control tick,
-usable without Drake's systems framework (tests, benchmarks, the real hand's loop):
+usable without Drake's systems framework (tests, benchmarks, the real hand's loop); its
+settings are a :class:`safety_qp.config.SafetyConfig`. Why each rule is there, and what it
+changed in closed loop, is in ``docs/safety.md``.
 
 1. any NaN or inf input (proposal, joint angles, tactile, labels) -> fallback, the QP is not run;
 2. labels -> class key -> limits row (with the object's overrides); a finite but invalid label
@@ -9,8 +11,7 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
 3. force model at the measured joint angles, around the last command (the command in force
    when the skin was read); 3b. (``servo_lag``) the predicted force of holding that command adds
    the part of the servo error that has not yet become force (:meth:`SafetyCore.servo_lag_force`):
-   without it a finger still closing in on a clamped command kept pressing harder after the
-   clamp (measured: 1.9x the total limit on the sponge);
+   a finger still closing in on a clamped command would otherwise press on after the clamp;
 3c. (``contact_memory``) a finger the skin no longer reads keeps its last linearisation for
    ``contact_memory`` seconds (:meth:`SafetyCore.remember`): its force at a command x is
    predicted as :math:`\hat F_i = F^{mem}_i + g^{mem}_i{}^T (x - q^{mem})` from the force and
@@ -19,13 +20,8 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
    back toward the last command so that it may open freely but press only into what the
    limits leave: :math:`\hat F_i(q_{last} + \lambda\delta) \le \max(\hat F_i(q_{last}),
    b_i)`, :math:`b_i = \min(U_i, T - \hat F_{rest})` (scaling toward the held command keeps
-   every joint, rate and other finger's bound: the finger's rows are its own). Without it,
-   measured on the purse: the thumb's contact slid onto its unskinned link side, its reading
-   fell to 0 while its command was clamped 0.3 rad short of the proposal, the filter released
-   it within 0.1 s and the squeeze it added through the object took the index and middle to
-   1.6x the total limit. Off by default (``contact_memory = 0``): at 1 s it cut the closed-loop
-   benchmark's largest ratio from 1.69 to 1.45 but cost 12.5 points of success (a thumb held
-   back lets a box tilt);
+   every joint, rate and other finger's bound: the finger's rows are its own). Off by default
+   (``contact_memory = 0``);
 4. the per-finger bound is ``min(finger_max, taxel_max / largest taxel share)``; the minimum
    grip engages only once the hand already presses with ``min_grip_engage * min_grip`` (an
    object is held), so an approaching finger is not pushed into a first touch;
@@ -42,27 +38,11 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
    the skin cannot see. With ``free_finger_ramp`` below the engage fraction the rate falls
    linearly from the joint rate limit at ``free_finger_ramp`` of the total limit to
    ``free_finger_speed`` at ``free_finger_engage`` (:meth:`SafetyCore.free_finger_step_at`);
-   at the ramp's default (= engage) it is a step. Measured on the sponge: with the step, a
-   total dipping from 1.52 to 1.47 N (engage 1.5 N) let the thumb's held-back command jump
-   0.07 rad in one tick into the sponge, and the palm went 1.2 to 4.3 N.
+   at the ramp's default (= engage) it is a step.
 
 A limits row may carry its own ``free_finger_speed``, ``free_finger_ramp`` and
-``contact_memory`` (``safety_qp/data/limits.yaml``); they replace the filter's arguments for
-that class. The shipped soft rows use 0.05 rad/s from 0.35 to 0.5 of the total limit and a
-0.2 s memory: on the sponge (3 N) each new touch adds 1-2.5 N within a tick, most of its limit,
-so a free finger there approaches at a crawl and a finger that lost its reading keeps its
-linearisation for 0.2 s (the touch-release-touch cycle came every 40-60 ms). On the hard
-objects the same rules cost grasps (purse 5/10: a thumb held back lets the box tilt, and it
-closes on the box with the unskinned side of its distal link, which the skin cannot see), so
-their rows keep the filter's.
-
-Closed loop (``benchmarks/safety_closed_loop.py``, 8 objects x 3 trials, the scripted
-demonstrator): at a 2 rad/s rate limit 4b and 5b take the largest measured total over its limit
-from 1.69 to 1.35 at the same filtered success (23/24); at the default 7 rad/s (the Allegro's
-own limit; at 2 rad/s the shipped policy behind the filter reached 0.36, at 7 rad/s 0.84) it is
-1.46, 23/24. Over 10 trials (80 runs), with 4d too, 2.41 -> 2.03 (the sponge); with the soft
-rows' own rules the sponge goes 2.03 -> 1.35 and the largest ratio is the purse's 1.46 (77/80
-filtered, the heavy-hard-slippery row at tune-limits' 1.25 x).
+``contact_memory`` (``safety_qp/data/limits.yaml``); they replace the config's for that class
+(the shipped soft rows: 0.05 rad/s from 0.35 to 0.5 of the total limit, a 0.2 s memory).
 """
 
 from __future__ import annotations
@@ -74,6 +54,7 @@ from typing import Optional
 
 import numpy as np
 
+from safety_qp.config import SafetyConfig, validate_safety
 from safety_qp.force_model import ForceLinearisation, ForceModel
 from safety_qp.limits import ALL_KEYS, DEFAULT_KEY, LimitsTable, class_key
 from safety_qp.qp import STATUS_NONFINITE, ForceBounds, QpResult, QpSettings, SafetyQp
@@ -110,16 +91,19 @@ class SafetyCore:
     """The filter's state-free logic plus its caches (kinematics, one persistent QP).
 
     ``layout``: skin layout; ``limits``: :class:`LimitsTable`; ``object_name``: key of the
-    per-object overrides (None: none); ``horizon``: H; ``kp``: joint PD gain (N*m/rad);
-    ``control_period`` (s) and ``max_joint_speed`` (rad/s) give the per-tick rate limit.
+    per-object overrides (None: none); ``config``: :class:`SafetyConfig` (None: its defaults),
+    whose fields ``settings`` may replace (``SafetyCore(layout, limits, horizon=10)``); ``kp``:
+    joint PD gain (N*m/rad); ``control_period`` (s) and the config's ``max_joint_speed``
+    (rad/s) give the per-tick rate limit; ``qp_settings``: the QP's own (its horizon and rate
+    limit come from the config); ``kinematics``: a shared :class:`HandKinematics` (None: one of
+    its own). ``config.limits``, ``labels_override`` and ``enabled`` are the caller's to read.
     """
 
-    def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, horizon: int = 1,
-                 kp: float = 3.0, control_period: float = 0.01, max_joint_speed: float = 7.0,
-                 min_grip_engage: float = 0.5, qp_settings: Optional[QpSettings] = None, kinematics=None,
-                 servo_lag: bool = True, contact_memory: float = 0.0, force_rise_time: float = 0.2,
-                 free_finger_speed: float = 1.0, free_finger_engage: float = 0.5,
-                 contact_finger_speed: float = 2.0, free_finger_ramp: Optional[float] = None):
+    def __init__(self, layout, limits: LimitsTable, object_name: Optional[str] = None, *, kp: float = 3.0,
+                 control_period: float = 0.01, qp_settings: Optional[QpSettings] = None, kinematics=None,
+                 config: Optional[SafetyConfig] = None, **settings):
+        self.config = c = validate_safety(dataclasses.replace(config or SafetyConfig(), **settings), "SafetyCore",
+                                          files=False)
         self.layout = layout
         self.limits = limits
         self.object_name = object_name
@@ -127,28 +111,18 @@ class SafetyCore:
         self.force_model = ForceModel(layout, kinematics=kinematics, kp=kp)
         kin = self.force_model.kinematics
         self.lower, self.upper = kin.lower.copy(), kin.upper.copy()
-        settings = dataclasses.replace(qp_settings or QpSettings(), horizon=int(horizon),
-                                       rate_limit=float(max_joint_speed) * float(control_period))
-        self.qp = SafetyQp(self.lower, self.upper, settings)
-        self.min_grip_engage = float(min_grip_engage)
-        self.servo_lag = bool(servo_lag)
         self.control_period = float(control_period)
-        self.contact_memory = float(contact_memory)
-        if not self.contact_memory >= 0:
-            raise ValueError(f"contact_memory: expected seconds >= 0, got {contact_memory}")
-        self.force_rise_time = float(force_rise_time)
-        if not self.force_rise_time >= 0:
-            raise ValueError(f"force_rise_time: expected seconds >= 0, got {force_rise_time}")
-        for name, speed in (("free_finger_speed", free_finger_speed), ("contact_finger_speed", contact_finger_speed)):
-            if not speed > 0.0:
-                raise ValueError(f"{name}: expected rad/s > 0, got {speed}")
-        self.free_finger_step = float(free_finger_speed) * self.control_period  # rad per tick
-        self.free_finger_engage = float(free_finger_engage)
-        ramp = self.free_finger_engage if free_finger_ramp is None else float(free_finger_ramp)
-        if not 0.0 <= ramp <= self.free_finger_engage:
-            raise ValueError(f"free_finger_ramp: expected a fraction in [0, free_finger_engage], got {free_finger_ramp}")
-        self.free_finger_ramp = ramp
-        self.contact_finger_step = min(float(contact_finger_speed) * self.control_period, settings.rate_limit)
+        qp_settings = dataclasses.replace(qp_settings or QpSettings(), horizon=int(c.horizon),
+                                          rate_limit=float(c.max_joint_speed) * self.control_period)
+        self.qp = SafetyQp(self.lower, self.upper, qp_settings)
+        self.min_grip_engage = float(c.min_grip_engage)
+        self.servo_lag = bool(c.servo_lag)
+        self.contact_memory = float(c.contact_memory)
+        self.force_rise_time = float(c.force_rise_time)
+        self.free_finger_step = float(c.free_finger_speed) * self.control_period  # rad per tick
+        self.free_finger_engage = float(c.free_finger_engage)
+        self.free_finger_ramp = self.free_finger_engage if c.free_finger_ramp is None else float(c.free_finger_ramp)
+        self.contact_finger_step = min(float(c.contact_finger_speed) * self.control_period, qp_settings.rate_limit)
         self._rates_for = None  # the contact pattern the QP's joint rates were set for
         self._rows = {}
 
@@ -223,9 +197,7 @@ class SafetyCore:
         (:math:`c_i` the predicted force of holding the last command). The force model is
         quasi-static (assumption 1 of :mod:`safety_qp.force_model`): a finger in contact that
         steps fast presses harder than the model says, by its contact's damping and the
-        object's motion. Measured on the sponge: a command held back by the total limit and then
-        released returned in one tick (0.016 rad), the total went 1.5 -> 4.5 N within 20 ms and
-        the clamp-release cycle repeated every 40-60 ms. Holding (the last command) stays
+        object's motion. Holding (the last command) stays
         feasible: :math:`c_i \le U'_i`; a force over its limit still has to fall (the QP's
         relaxation raises a bound only to what the joints can reach)."""
         frac = self.control_period / self.force_rise_time
@@ -317,11 +289,9 @@ class SafetyCore:
         r"""Step 5b: while the hand presses with at least ``free_finger_engage`` of the total
         limit, a finger the skin does not read moves at most ``free_finger_speed`` (rad/s; off at
         or above the joint rate limit): its step toward the last command is clipped (both ends lie
-        inside the joint limits, and its force rows are zero, so every bound still holds). Such a finger
-        may be pressing where the skin cannot see (the thumb's unskinned link side) or about to
-        touch: measured on the purse, a thumb read as free closed at the full rate and squeezed
-        the object into the index, which the filter was opening as fast as the rate allowed,
-        to 1.6x the total limit."""
+        inside the joint limits, and its force rows are zero, so every bound still holds). Such a
+        finger may be pressing where the skin cannot see (the thumb's unskinned link side) or
+        about to touch."""
         command = command.copy()
         slowed = False
         for i in range(4):

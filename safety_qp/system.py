@@ -40,6 +40,7 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from safety_qp.config import SafetyConfig
 from safety_qp.filter import MEMORY_WIDTH, SafetyCore, empty_memory
 from safety_qp.limits import LimitsTable, load_limits
 from safety_qp.qp import STATUS_NOT_RUN
@@ -55,13 +56,17 @@ class SafetyFilter(LeafSystem):
     """Projects the policy's proposal onto joint, rate and per-label contact-force limits."""
 
     def __init__(self, layout, limits: Optional[LimitsTable] = None, object_name: Optional[str] = None,
-                 control_period: float = 0.01, initial_command: Optional[np.ndarray] = None, **core_options):
-        """``core_options``: :class:`safety_qp.filter.SafetyCore`'s keyword arguments (horizon,
-        kp, max_joint_speed, qp_settings, kinematics, contact_memory and the rules of steps
-        4b-5b), with its defaults."""
+                 control_period: float = 0.01, initial_command: Optional[np.ndarray] = None,
+                 config: Optional[SafetyConfig] = None, **core_options):
+        """``limits``: None: the table ``config.limits`` names (the shipped one where that is
+        empty); ``config``: :class:`safety_qp.config.SafetyConfig` (None: its defaults);
+        ``core_options``: :class:`safety_qp.filter.SafetyCore`'s keyword arguments (kp,
+        qp_settings, kinematics, and fields of the config to replace)."""
         super().__init__()
-        self.core = SafetyCore(layout, limits if limits is not None else load_limits(), object_name,
-                               control_period=control_period, **core_options)
+        if limits is None:
+            limits = load_limits((config.limits if config is not None else "") or None)
+        self.core = SafetyCore(layout, limits, object_name, control_period=control_period, config=config,
+                               **core_options)
         n = self.core.num_taxels
         self.control_period = float(control_period)
         init = self.core.clip(np.zeros(NJ) if initial_command is None else initial_command)
@@ -83,6 +88,17 @@ class SafetyFilter(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.control_period, 0.0, self._update)
         self.DeclareStateOutputPort("position_command", self._command_index)
         self.DeclareStateOutputPort("status", self._status_index)
+
+    @classmethod
+    def from_config(cls, config: SafetyConfig, layout, object_name: Optional[str] = None, *, kp: float = 3.0,
+                    control_period: float = 0.01, initial_command: Optional[np.ndarray] = None,
+                    limits: Optional[LimitsTable] = None, **core_options) -> "SafetyFilter":
+        """The filter ``config`` describes (its limits table loaded from ``config.limits`` unless
+        ``limits`` is given), for the object ``object_name`` (its per-object limit overrides;
+        None: none), a station with joint PD gain ``kp`` (N*m/rad) and a controller at
+        ``control_period`` (s), starting from ``initial_command`` where the state is not finite."""
+        return cls(layout, limits, object_name, control_period, initial_command, config=config, kp=kp,
+                   **core_options)
 
     def _initialize(self, context, discrete_state):
         command = self._initial
