@@ -7,12 +7,13 @@ vector). Setting both entries of a pair, a value other than 0/1, or a wrong leng
 
 A table holds one :class:`ClassLimits` row per class key (all 8 plus ``default``), the per-taxel
 limit ``taxel_max`` and per-object overrides (``objects: {name: {field: value}}``) applied on top
-of the row that the labels select. Every value is checked on load; an error names the file, the
-key and the value: ``limits.yaml: classes.heavy-soft-slippery.total_max: expected a positive
-number, got -3``.
+of the row that the labels select. The YAML is read into the typed dataclasses :class:`LimitsFile`
+and :class:`RowEntry` (:func:`plant.config.parse_typed`: the schema pre-check, then Drake's
+``yaml_load_typed``), then every value is range-checked; an error names the file, the key and
+the value: ``limits.yaml: classes.heavy-soft-slippery.total_max: expected a positive number,
+got -3``. (No ``from __future__ import annotations`` here: ``yaml_load_typed`` reads the field
+types, which must be types, not strings.)
 """
-
-from __future__ import annotations
 
 import dataclasses
 import math
@@ -21,8 +22,9 @@ from pathlib import Path
 from typing import Dict, Mapping, Optional, Sequence
 
 import numpy as np
+import yaml
 
-from plant.config import ConfigError, read_yaml
+from plant.config import ConfigError, parse_typed, read_yaml
 
 LIMITS_PATH = Path(__file__).resolve().parent / "data" / "limits.yaml"
 LABEL_NAMES = ("light", "heavy", "hard", "soft", "non_slippery", "slippery")
@@ -102,73 +104,101 @@ def class_key(labels: Sequence[float], tolerance: float = 1e-6) -> str:
 
 # ----------------------------------------------------------------------------- loading
 
-_FIELDS = tuple(f.name for f in dataclasses.fields(ClassLimits))
 _REQUIRED = ("finger_max", "total_max")
 _NON_NEGATIVE = ("min_grip", "free_finger_ramp", "contact_memory")
 
 
+@dataclass
+class RowEntry:
+    """A row (or an object's overrides) as written; unset fields None (see :class:`ClassLimits`)."""
+
+    finger_max: Optional[float] = None
+    total_max: Optional[float] = None
+    min_grip: Optional[float] = None
+    contact_stiffness: Optional[float] = None
+    free_finger_speed: Optional[float] = None
+    free_finger_ramp: Optional[float] = None
+    contact_memory: Optional[float] = None
+
+
+@dataclass
+class LimitsFile:
+    """``safety_qp/data/limits.yaml`` as written."""
+
+    taxel_max: float = 3.0
+    default: Optional[RowEntry] = None
+    classes: Dict[str, RowEntry] = field(default_factory=dict)
+    objects: Dict[str, RowEntry] = field(default_factory=dict)
+
+
 def _number(value, source: str, key: str, positive: bool) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (value <= 0 if positive else value < 0):
+    if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
         kind = "a positive number" if positive else "a non-negative number"
         raise ConfigError(source, key, f"expected {kind}, got {value!r}")
     return float(value)
 
 
-def _fields(data, source: str, key: str, partial: bool) -> Dict[str, float]:
-    if not isinstance(data, dict):
-        raise ConfigError(source, key, f"expected a mapping with keys {', '.join(_FIELDS)}, got {data!r}")
+def _plain_numbers(doc, source: str) -> None:
+    """Numbers as numbers: PyYAML reads ``1.5e4`` as the string '1.5e4' (which Drake would
+    convert), and the table is written with plain numbers (``limits.yaml``'s header)."""
+    if not isinstance(doc, dict):
+        return
+    rows = [("default", doc.get("default"))]
+    for group in ("classes", "objects"):
+        if isinstance(doc.get(group), dict):
+            rows += [(f"{group}.{name}", row) for name, row in doc[group].items()]
+    values = [("taxel_max", doc.get("taxel_max"))]
+    for key, row in rows:
+        if isinstance(row, dict):
+            values += [(f"{key}.{name}", value) for name, value in row.items()]
+    for key, value in values:
+        if isinstance(value, str):
+            kind = "a non-negative number" if key.rsplit(".", 1)[-1] in _NON_NEGATIVE else "a positive number"
+            raise ConfigError(source, key, f"expected {kind}, got {value!r}")
+
+
+def _fields(entry: RowEntry, source: str, key: str) -> Dict[str, float]:
+    """The fields ``entry`` sets, range-checked."""
     out = {}
-    for name, value in data.items():
-        if name not in _FIELDS:
-            raise ConfigError(source, f"{key}.{name}", f"unknown key (got {value!r}); known keys: {', '.join(_FIELDS)}")
+    for name, value in dataclasses.asdict(entry).items():
+        if value is None:
+            continue
         out[name] = _number(value, source, f"{key}.{name}", positive=name not in _NON_NEGATIVE)
         if name == "free_finger_ramp" and out[name] > 1.0:
             raise ConfigError(source, f"{key}.{name}", f"expected a fraction in [0, 1] of total_max, got {value!r}")
-    if not partial:
-        for name in _REQUIRED:
-            if name not in out:
-                raise ConfigError(source, f"{key}.{name}", "missing")
     return out
 
 
-def _check_row(row: ClassLimits, source: str, key: str) -> None:
+def _row(entry: RowEntry, source: str, key: str) -> ClassLimits:
+    fields = _fields(entry, source, key)
+    for name in _REQUIRED:
+        if name not in fields:
+            raise ConfigError(source, f"{key}.{name}", "missing")
+    row = ClassLimits(**fields)
     if row.min_grip > row.total_max:
         raise ConfigError(source, f"{key}.min_grip",
                           f"expected at most total_max ({row.total_max:g}), got {row.min_grip:g}")
+    return row
 
 
 def parse_limits(doc, source: str) -> LimitsTable:
     """Build a :class:`LimitsTable` from a parsed YAML document, validating every entry."""
-    if not isinstance(doc, dict):
-        raise ConfigError(source, "", f"expected a mapping with keys taxel_max, default, classes, objects; got {doc!r}")
-    known = ("taxel_max", "default", "classes", "objects")
-    for key in doc:
-        if key not in known:
-            raise ConfigError(source, str(key), f"unknown key; known keys: {', '.join(known)}")
-    taxel_max = _number(doc.get("taxel_max", 3.0), source, "taxel_max", positive=True)
-    if "default" not in doc:
+    _plain_numbers(doc, source)
+    if isinstance(doc, dict) and "objects" in doc and doc["objects"] is None:  # "objects:" with none listed
+        doc = {**doc, "objects": {}}
+    table = parse_typed(yaml.safe_dump(doc, sort_keys=False), LimitsFile, source)
+    taxel_max = _number(table.taxel_max, source, "taxel_max", positive=True)
+    if table.default is None:
         raise ConfigError(source, "default", "missing")
-    classes_doc = doc.get("classes")
-    if not isinstance(classes_doc, dict):
-        raise ConfigError(source, "classes", f"expected a mapping of the 8 class keys, got {classes_doc!r}")
-    rows: Dict[str, ClassLimits] = {}
-    rows[DEFAULT_KEY] = ClassLimits(**_fields(doc["default"], source, "default", partial=False))
-    _check_row(rows[DEFAULT_KEY], source, "default")
-    for key, value in classes_doc.items():
+    rows: Dict[str, ClassLimits] = {DEFAULT_KEY: _row(table.default, source, "default")}
+    for key, entry in table.classes.items():
         if key not in CLASS_KEYS:
             raise ConfigError(source, f"classes.{key}", f"unknown class; known: {', '.join(CLASS_KEYS)}")
-        rows[key] = ClassLimits(**_fields(value, source, f"classes.{key}", partial=False))
-        _check_row(rows[key], source, f"classes.{key}")
+        rows[key] = _row(entry, source, f"classes.{key}")
     for key in CLASS_KEYS:
         if key not in rows:
             raise ConfigError(source, f"classes.{key}", "missing (every label combination needs a row)")
-    objects_doc = doc.get("objects") or {}
-    if not isinstance(objects_doc, dict):
-        raise ConfigError(source, "objects", f"expected a mapping of object names, got {objects_doc!r}")
-    objects: Dict[str, Dict[str, float]] = {}
-    for name, value in objects_doc.items():
-        objects[str(name)] = _fields(value, source, f"objects.{name}", partial=True)
+    objects = {str(name): _fields(entry, source, f"objects.{name}") for name, entry in table.objects.items()}
     return LimitsTable(classes=rows, taxel_max=taxel_max, objects=objects, source=source)
 
 
