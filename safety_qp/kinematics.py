@@ -15,17 +15,16 @@ from __future__ import annotations
 from typing import Dict, Tuple
 
 import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+
+from plant.hand_model import HandIndexing, add_hand
 
 
 class HandKinematics:
     """Poses and spatial Jacobians of the hand's bodies at joint angles ``q`` (joint order)."""
 
     def __init__(self):
-        from pydrake.multibody.plant import MultibodyPlant
-        from pydrake.multibody.tree import JacobianWrtVariable
-
-        from plant.hand_model import HandIndexing, add_hand
-
         self._plant = MultibodyPlant(0.0)
         self._model = add_hand(self._plant)
         self._plant.Finalize()

@@ -28,6 +28,7 @@ from pydrake.geometry import Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from safety_qp.kinematics import HandKinematics
 from safety_qp.system import NJ, STATUS_CLAMPED, STATUS_FALLBACK, STATUS_SIZE, STATUS_SOLVER
 
 FINGER_TIPS = {"index": "link_3_tip", "middle": "link_7_tip", "ring": "link_11_tip", "thumb": "link_15_tip"}
@@ -45,8 +46,6 @@ class SafetyVisualizer(LeafSystem):
                  prefix: str = "/safety", tolerance: float = 1e-4, kinematics=None,
                  marker_radius: float = 0.011):
         super().__init__()
-        from safety_qp.kinematics import HandKinematics
-
         self._meshcat, self._prefix = meshcat, prefix.rstrip("/")
         self._X_WR = X_WR if X_WR is not None else RigidTransform()
         self._tolerance, self._radius = float(tolerance), float(marker_radius)
