@@ -216,7 +216,10 @@ _new_result = object.__new__
 class SafetyQp(StagedOsqp):
     """One persistent OSQP problem for joint limits ``lower``/``upper`` (16) and ``settings``."""
 
-    def __init__(self, lower: np.ndarray, upper: np.ndarray, settings: Optional[QpSettings] = None):
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, settings: Optional[QpSettings] = None,
+                 force_joints: Optional[np.ndarray] = None):
+        """``force_joints``: the force Jacobian's pattern (4, k) (None: ``FORCE_JOINTS``); the
+        gains of every tick's :class:`ForceBounds` are (4, k) in its order."""
         self.settings = s = settings or QpSettings()
         _check_settings(s)
         self.lower = np.asarray(lower, dtype=float).copy()
@@ -226,7 +229,7 @@ class SafetyQp(StagedOsqp):
         self.H = H = s.horizon
         self.n = NV * H
         self.W = np.broadcast_to(np.asarray(s.track_weight, float), (NJ,)).copy()
-        self._rows = rows = ForceRows(FORCE_JOINTS)
+        self._rows = rows = ForceRows(FORCE_JOINTS if force_joints is None else force_joints)
         problem = QpProblem(s, self.W, rows)
         self.m = problem.m
         self._l, self._u, self._q, self._Ax = problem.l, problem.u, problem.q, problem.Ax
@@ -250,8 +253,9 @@ class SafetyQp(StagedOsqp):
             self._down, self._up = self._box_l0, self._box_u0
         else:
             self._down, self._up = np.empty((H, NJ)), np.empty((H, NJ))
-        self._ab = np.empty((2,) + self._step_shape)  # g * down, g * up
-        self._mm = np.empty((2,) + self._step_shape)  # their min, max
+        entries = (rows.size,) if H == 1 else (H, rows.size)  # per step, one per finger entry
+        self._ab = np.empty((2,) + entries)  # g * down, g * up
+        self._mm = np.empty((2,) + entries)  # their min, max
         self._work = (self._ab[0], self._ab[1], self._mm[0], self._mm[1])
         self._shift = np.minimum(np.arange(1, H + 1), H - 1)  # warm start shifted a step (H > 1)
         self.set_joint_rates(None)
@@ -478,7 +482,7 @@ class SafetyQp(StagedOsqp):
         g = np.asarray(force.gain, float).reshape(self._rows.size)
         down = np.maximum(self.lower - q_prev, self._neg_reach)
         up = np.minimum(self.upper - q_prev, self._reach)
-        lows, highs = self._rows.ranges(g, down, up, np.empty((4,) + down.shape), True)
+        lows, highs = self._rows.ranges(g, down, up, np.empty((4,) + down.shape[:-1] + (self._rows.size,)), True)
         c = np.maximum(np.asarray(force.hold, float), 0.0).tolist()
         contact = [bool(np.any(row)) for row in np.asarray(force.gain, float)]
         U, T, need, _ = self._step_bounds(lows, highs, c, np.asarray(force.finger_max, float).tolist(),
