@@ -6,23 +6,13 @@ extremes over the box."""
 import itertools
 
 import numpy as np
+from test_sqp_hot_path import _instances as _ticks  # the same random ticks
 
 from safety_qp.force_model import FORCE_JOINTS
 from safety_qp.qp import ForceBounds, QpSettings, SafetyQp
 from safety_qp.qp_rows import ForceRows
 
 FULL = np.tile(np.arange(16), (4, 1))  # every finger's force on all 16 joints
-
-
-def _ticks(rng, lower, upper, count):
-    q_prev = rng.uniform(lower, upper)
-    for _ in range(count):
-        contact = rng.random(4) < 0.7
-        fmax = rng.uniform(1.0, 4.0, 4)
-        force = ForceBounds(rng.normal(0, 20, (4, 4)) * contact[:, None], rng.uniform(0, 1.3, 4) * fmax * contact,
-                            rng.uniform(0, 1), fmax, rng.uniform(3, 10), float(rng.choice([0.0, 2.0])))
-        yield q_prev + rng.normal(0, 0.1, 16), q_prev, force
-        q_prev = np.clip(q_prev + rng.normal(0, 0.01, 16), lower, upper)
 
 
 def _as_full(gain):
