@@ -25,8 +25,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=integer(0, 2**31), default=1, help="round r draws with seed + r")
     p.add_argument("--eval-seed", type=integer(0, 2**31), default=9000, help="the held-out evaluation draw")
     p.add_argument("--eval-per-class", type=integer(1, 100), default=2)
-    p.add_argument("--demo-noise", type=number(0.0, 0.5, low_open=False), default=0.01,
+    p.add_argument("--demo-noise", type=number(0.0, 0.5, low_open=False), default=0.02,
                    help="rad, DART noise of round 0's demonstrations")
+    p.add_argument("--demo-trials", type=integer(1, 100), default=2, help="round 0: demonstrations per object")
+    p.add_argument("--residual", action="store_true", help="the model predicts the offset from the measured joints")
     p.add_argument("--duration", type=number(0.0, 60.0), default=9.0, help="seconds per episode")
     p.add_argument("--model", default="gcn-lite")
     p.add_argument("--epochs", type=integer(1, 10_000), default=8)
@@ -45,7 +47,7 @@ def run(args) -> int:
                        per_class=args.per_class, catalog_objects="" if args.catalog_objects == "none"
                        else args.catalog_objects, seed=args.seed, eval_seed=args.eval_seed,
                        eval_per_class=args.eval_per_class, demo_noise=args.demo_noise, duration=args.duration,
-                       model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
+                       demo_trials=args.demo_trials, residual=args.residual, model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
                        workers=args.workers, progress=args.progress)
     summary = dagger(cfg)
     for row in summary["rounds"]:

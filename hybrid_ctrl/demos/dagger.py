@@ -51,13 +51,15 @@ class DaggerConfig:
     scenario: Optional[str] = None  # base scenario (default sims/default.yaml); the filter is always on
     families: Optional[str] = None  # class families YAML (default: the built-in one)
     per_class: int = 4  # objects drawn per label class per round
+    demo_trials: int = 2  # round 0: demonstrations per object (each on its own pose draw)
     catalog_objects: str = "train"  # the built-in catalog's objects that join every round ("" for none)
     seed: int = 1
     eval_seed: int = 9000
     eval_per_class: int = 2
-    demo_noise: float = 0.01  # rad, DART noise on round 0's scripted demonstrations
+    demo_noise: float = 0.02  # rad, DART noise on round 0's scripted demonstrations
     duration: float = 9.0  # s per episode
     model: str = "gcn-lite"
+    residual: bool = False  # the model predicts the offset from the measured joints (learned_prior.models)
     epochs: int = 8
     lr: float = 1e-3
     batch: int = 100
@@ -123,7 +125,8 @@ def _collect_round(cfg: DaggerConfig, r: int) -> Path:
     if not scenario_file.is_file():
         write_text_atomic(scenario_file, yaml_dump_typed(round_scenario(cfg, r, catalog)))
     data = here / "data.h5"
-    collect(CollectConfig(out=data, objects="all", trials=1, workers=cfg.workers, scenario=str(scenario_file),
+    collect(CollectConfig(out=data, objects="all", trials=cfg.demo_trials if r == 0 else 1, workers=cfg.workers,
+                          scenario=str(scenario_file),
                           catalog=str(catalog), seed=cfg.seed + r, duration=cfg.duration,
                           max_attempts=3 if r == 0 else 1, keep_failed=r > 0, progress=cfg.progress))
     return data
@@ -139,7 +142,7 @@ def _train_round(cfg: DaggerConfig, r: int) -> Path:
     train(TrainConfig(model=cfg.model, data=data, out=str(here / "train"), epochs=cfg.epochs, lr=cfg.lr,
                       resume=resume, force=not resume,
                       batch=cfg.batch, seed=cfg.seed + r, progress=cfg.progress, threads=cfg.threads,
-                      tensorboard=False, model_overrides={"residual": True},
+                      tensorboard=False, model_overrides={"residual": cfg.residual},
                       preprocess=PreprocessConfig(seed=cfg.seed + r, target_source="q_commanded",
                                                   train_fraction=cfg.train_fraction)))
     shutil.copyfile(here / "train" / "best.pt", policy)

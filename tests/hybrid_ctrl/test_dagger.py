@@ -45,14 +45,15 @@ def test_round_zero_demonstrates_and_later_rounds_roll_out_the_last_policy(tmp_p
     summary = dg.dagger(_cfg(tmp_path))
     scenarios = [dg.load_scenario(c.scenario, check=False) for c in fakes["collect"]]
     assert [s.controller for s in scenarios] == ["scripted", "policy", "policy"]
-    assert scenarios[0].scripted.command_noise == 0.01
+    assert scenarios[0].scripted.command_noise == 0.02
     assert all(s.safety.enabled and s.expert_labels for s in scenarios)  # behind the filter, expert labels
     assert scenarios[1].policy.checkpoint.endswith("round_0/policy.pt")
     assert scenarios[2].policy.checkpoint.endswith("round_1/policy.pt")
     assert [c.seed for c in fakes["collect"]] == [3, 4, 5]
     assert [c.keep_failed for c in fakes["collect"]] == [False, True, True]  # rollouts keep every state
     assert [len(c.data) for c in fakes["train"]] == [1, 2, 3]  # aggregated
-    assert all(c.model_overrides == {"residual": True} for c in fakes["train"])
+    assert all(c.model_overrides == {"residual": False} for c in fakes["train"])
+    assert [c.trials for c in fakes["collect"]] == [2, 1, 1]  # round 0: two demonstrations per object
     assert all(seed == 50 for _, _, seed in fakes["trials"])  # the one held-out draw
     assert all(not s.expert_labels for s, _, _ in fakes["trials"])
     assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
