@@ -7,8 +7,11 @@ Input ports (vector-valued):
 - ``hand.tactile`` (3 N): taxel k is ``[3k:3k+3]`` = (shear t1, shear t2, normal), newtons;
 - ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``, 0/1;
 - ``hold`` (1, optional): while > 0.5 (e.g. the hardware station's ``hardware.fault[0]``) the
-  filter does not move: its command is re-seeded from the measured q (solver status
-  ``STATUS_HELD``), so when the hand is released the command continues from where the hand is.
+  filter does not move (solver status ``STATUS_HELD``): it keeps its last command, so a grasp
+  keeps its squeeze (on a grasp the gap between command and measured angle *is* the squeeze),
+  and when the hold ends the next tick starts from that command under the joint rate limit.
+  Until the filter has run one live tick (the hand never commanded by it) a hold re-seeds the
+  command from the measured q instead, so the first live command starts where the hand is.
 
 Output ports (both read the discrete state, so neither depends directly on an input):
 
@@ -84,6 +87,7 @@ class SafetyFilter(LeafSystem):
         status0[STATUS_CLASS] = -1
         self._status_index = self.DeclareDiscreteState(BasicVector(status0))
         self._memory_index = self.DeclareDiscreteState(BasicVector(empty_memory().ravel()))
+        self._live_index = self.DeclareDiscreteState(BasicVector(np.zeros(1)))  # 1 once a live tick ran
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.control_period, 0.0, self._update)
         self.DeclareStateOutputPort("position_command", self._command_index)
@@ -115,7 +119,8 @@ class SafetyFilter(LeafSystem):
             q = self._state.Eval(context)[:NJ]
             out = status.copy()
             out[STATUS_SOLVER], out[STATUS_FALLBACK], out[STATUS_CLAMPED] = STATUS_HELD, 0.0, 0.0
-            if np.all(np.isfinite(q)):
+            live = context.get_discrete_state(self._live_index).get_value()[0] > 0.5
+            if not live and np.all(np.isfinite(q)):  # never commanded the hand: start where it is
                 discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(q))
             discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)
             # the hand was not live: what it touched before is no guide to what it touches now
@@ -134,5 +139,6 @@ class SafetyFilter(LeafSystem):
         out[STATUS_CLASS] = tick.class_index
         discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(tick.command))
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)
+        discrete_state.get_mutable_vector(self._live_index).SetAtIndex(0, 1.0)
         if tick.memory is not None:
             discrete_state.get_mutable_vector(self._memory_index).SetFromVector(tick.memory.ravel())
