@@ -7,10 +7,12 @@ before a long run starts.
 """
 
 import argparse
+import importlib.util
 import math
 from pathlib import Path
 from typing import Optional, Sequence
 
+from hybrid_ctrl.parallel import BACKENDS, Backend
 from hybrid_ctrl.scenario import Scenario, load_scenario, validate
 from plant.config import ConfigError
 
@@ -82,6 +84,27 @@ def add_scenario_args(parser, duration_default: Optional[float] = None) -> None:
     parser.add_argument("--catalog", default=None, help="object catalog YAML (default: the built-in one)")
     parser.add_argument("--duration", type=number(0.0), default=duration_default,
                         help="seconds per episode (default: the scenario's)")
+
+
+def add_backend_args(parser, what: str = "episodes") -> None:
+    """``--workers``, ``--backend local|ray`` and ``--ray-address`` (:mod:`hybrid_ctrl.parallel`)."""
+    parser.add_argument("--workers", type=integer(1, 4096), default=None,
+                        help=f"{what} at once: local, spawned processes (default 1); ray, tasks in flight "
+                             "(default: as many as the cluster has CPUs)")
+    parser.add_argument("--backend", choices=BACKENDS, default="local",
+                        help="local: this machine; ray: a Ray cluster (pip install -e \".[ray]\")")
+    parser.add_argument("--ray-address", default=None, metavar="HOST:PORT",
+                        help="the Ray cluster's head (ray start --head); default with --backend ray: a "
+                             "local Ray instance on loopback")
+
+
+def backend_from_args(args) -> Backend:
+    """The :class:`~hybrid_ctrl.parallel.Backend` of ``--workers/--backend/--ray-address``."""
+    if args.ray_address and args.backend != "ray":
+        raise ConfigError("command line", "--ray-address", "is for the Ray backend (add --backend ray)")
+    if args.backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise ConfigError("command line", "--backend", 'ray needs Ray installed: pip install -e ".[ray]"')
+    return Backend(args.backend, workers=args.workers, address=args.ray_address)
 
 
 def scenario_from_args(args, source: Optional[str] = None) -> Scenario:

@@ -22,6 +22,12 @@ in ``TrainConfig.plugins`` (``--plugin``), imported first:
    ``last.pt`` (model, Adam state, epoch, RNG states, history) and, when the validation loss
    improved, ``best.pt``. All writes are atomic.
 
+**Across processes** (``torchrun --nproc_per_node N``, or :func:`learned_prior.distributed.spawn`
+behind ``hybrid-ctrl train --ddp N``): DistributedDataParallel, gloo on CPU and NCCL on CUDA
+(one GPU per process); ``batch`` stays the *global* batch, each process training on its share
+of it, so N processes take the steps one process takes (see :mod:`learned_prior.distributed`);
+process 0 alone validates and writes metrics and checkpoints, which resume as any other.
+
 ``--epochs`` is the *total*: ``--resume`` loads ``DIR/last.pt`` (same model name, labels
 setting and skin layout, or an error) and runs the remaining epochs, restoring the optimizer,
 the RNG states and the best-so-far, so an interrupted run continues as if it had not stopped.
@@ -48,6 +54,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from learned_prior import distributed
 from learned_prior.checkpoint import CheckpointError, layout_info, make_checkpoint, read_checkpoint, write_checkpoint
 from learned_prior.demos import load_demos, trial_id
 from learned_prior.models import STD_FLOOR
@@ -166,8 +173,10 @@ class _Loss:
         std = train_target.double().std(0, unbiased=False).clamp_min(STD_FLOOR["target"])
         self.std = std.to(train_target.dtype)
 
-    def __call__(self, model, tactile, joints, labels, target) -> torch.Tensor:
-        return torch.mean(((model(tactile, joints, labels) - target) / self.std) ** 2)
+    def __call__(self, model, tactile, joints, labels, target, weight: Optional[float] = None) -> torch.Tensor:
+        """The mean; with a ``weight`` (one DDP process's share), ``weight * sum / joints``."""
+        squared = ((model(tactile, joints, labels) - target) / self.std) ** 2
+        return torch.mean(squared) if weight is None else torch.sum(squared) * (weight / squared.shape[1])
 
     @torch.inference_mode()
     def evaluate(self, model, data: _Tensors, batch: int = 100) -> Tuple[float, float]:
@@ -227,7 +236,10 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
         torch.set_num_threads(cfg.threads)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    device = resolve_device(cfg.device)
+    ddp = distributed.from_environment()
+    device = distributed.device_for(resolve_device(cfg.device), ddp)
+    if not ddp.main:  # process 0 reports for the group
+        log = lambda *args, **kwargs: None
     if split is None:
         if cfg.data is None:
             raise ValueError("no data: give TrainConfig.data (a demos.h5, or a list of them) or a split")
@@ -255,7 +267,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     settings = cfg.settings()
     settings.update(train_trials=list(split.train_trials), validation_trials=list(split.validation_trials),
                     train_samples=len(split.train), validation_samples=len(split.validation),
-                    device=str(device))
+                    device=str(device), processes=ddp.world)
     history: List[dict] = []
     start, best_val, best_epoch = 1, math.inf, 0
     last_path, best_path, csv_path = out / "last.pt", out / "best.pt", out / "metrics.csv"
@@ -288,33 +300,40 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
             f"at epoch {best_epoch})")
     elif cfg.resume:
         log(f"--resume: no {last_path} yet, starting from scratch")
-    _write_csv(csv_path, history)  # the checkpoint's history is authoritative on resume
-    writer = _tensorboard(out, cfg.tensorboard)
+    if ddp.main:
+        _write_csv(csv_path, history)  # the checkpoint's history is authoritative on resume
+    writer = _tensorboard(out, cfg.tensorboard and ddp.main)
     if not len(val_set):
         log("warning: the validation split is empty; best.pt follows the training loss")
 
     n = len(train_set)
     batches = math.ceil(n / cfg.batch)
     epochs_run = 0
+    distributed.join(ddp, device)
+    net = distributed.wrap(model, ddp, device)  # model itself in one process
     try:
         for epoch in range(start, cfg.epochs + 1):
             began = time.perf_counter()
             model.train()
             order = torch.randperm(n, generator=generator).to(device)
             running = 0.0
-            bar = tqdm(range(batches), desc=f"epoch {epoch}/{cfg.epochs}", leave=False, disable=not cfg.progress,
-                       file=sys.stderr)
+            bar = tqdm(range(batches), desc=f"epoch {epoch}/{cfg.epochs}", leave=False,
+                       disable=not (cfg.progress and ddp.main), file=sys.stderr)
             for b in bar:
-                index = order[b * cfg.batch:(b + 1) * cfg.batch]
-                loss = loss_of(model, *train_set.batch(index))
+                batch = order[b * cfg.batch:(b + 1) * cfg.batch]
+                index, weight = distributed.share(batch, ddp)
+                loss = loss_of(net, *train_set.batch(index), weight=weight)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
                 value = float(loss.detach())
-                running += value * len(index)
+                running += value * len(batch) / ddp.world  # this process's part of the batch's loss sum
                 bar.set_postfix(loss=f"{value:.4g}")
             bar.close()
-            train_loss = running / n
+            train_loss = distributed.total(running, ddp, device) / n
+            if not ddp.main:
+                epochs_run += 1
+                continue
             val_loss, val_rmse = loss_of.evaluate(model, val_set, cfg.batch) if len(val_set) else (train_loss, math.nan)
             row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "val_rmse_rad": val_rmse,
                    "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - began, 3)}
@@ -340,7 +359,8 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     finally:
         if writer is not None:
             writer.close()
-    return {"model": cfg.model, "use_labels": cfg.use_labels, "layout": layout_info(layout),
+        distributed.leave(ddp)
+    return {"model": cfg.model, "processes": ddp.world, "use_labels": cfg.use_labels, "layout": layout_info(layout),
             "parameters": sum(p.numel() for p in model.parameters()), "device": str(device), "epochs_run": epochs_run,
             "last_epoch": start - 1 + epochs_run, "best_val": best_val, "best_epoch": best_epoch,
             "train_samples": len(split.train), "validation_samples": len(split.validation),

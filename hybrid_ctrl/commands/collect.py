@@ -1,7 +1,7 @@
 """``hybrid-ctrl collect``: scripted demonstrations into one HDF5 file.
 
     hybrid-ctrl collect [--objects train|untrained|all|a,b] [--trials 10] [--out demos.h5]
-                        [--workers K] [--scenario FILE] [--catalog FILE] [--seed S]
+                        [--workers K] [--backend local|ray] [--ray-address HOST:PORT] [--scenario FILE] [--catalog FILE] [--seed S]
                         [--duration 17] [--max-attempts-per-trial 3] [--keep-failed]
                         [--no-progress] [--no-summary]
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hybrid_ctrl.cli_args import add_scenario_args, integer, output_file
+from hybrid_ctrl.cli_args import add_backend_args, add_scenario_args, backend_from_args, integer, output_file
 from hybrid_ctrl.demos.collect import DRAW_STRIDE, CollectConfig, collect
 from learned_prior.demos import DemoFormatError, complete_ids, open_demos
 from learned_prior.preprocess import build_split, describe_split
@@ -25,7 +25,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--objects", default="train", help="train | untrained | all | comma-separated names")
     p.add_argument("--trials", type=integer(1, DRAW_STRIDE), default=10, help="successful trials per object")
     p.add_argument("--out", type=output_file((".h5", ".hdf5")), default=Path("demos.h5"))
-    p.add_argument("--workers", type=integer(1, 256), default=1, help="simulation processes (spawned)")
+    add_backend_args(p, "trial slots")
     add_scenario_args(p, duration_default=17.0)
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0, help="seed of the pose randomisation")
     p.add_argument("--max-attempts-per-trial", dest="max_attempts", type=integer(1, 100), default=3)
@@ -48,7 +48,7 @@ def print_summary(out: Path) -> None:
 
 
 def run(args) -> int:
-    cfg = CollectConfig(out=Path(args.out), objects=args.objects, trials=args.trials, workers=args.workers,
+    cfg = CollectConfig(out=Path(args.out), objects=args.objects, trials=args.trials, backend=backend_from_args(args),
                         scenario=args.scenario, catalog=args.catalog, seed=args.seed, duration=args.duration,
                         max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress)
     try:

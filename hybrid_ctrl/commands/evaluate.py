@@ -1,6 +1,14 @@
 """``hybrid-ctrl evaluate``: randomised trials per object, success rates as JSON."""
 
-from hybrid_ctrl.cli_args import add_policy_args, add_scenario_args, integer, output_file, scenario_from_args
+from hybrid_ctrl.cli_args import (
+    add_backend_args,
+    add_policy_args,
+    add_scenario_args,
+    backend_from_args,
+    integer,
+    output_file,
+    scenario_from_args,
+)
 from hybrid_ctrl.experiments.evaluate import evaluate, format_table, write_report
 from hybrid_ctrl.scenario import CONTROLLERS
 from plant.objects import load_catalog
@@ -8,9 +16,9 @@ from plant.objects import load_catalog
 
 def _run(args) -> int:
     scenario = scenario_from_args(args)
+    backend = backend_from_args(args)
     objects = load_catalog(scenario.station.catalog or None).names(args.objects)
-    report = evaluate(scenario, objects, args.trials, args.seed, workers=args.workers,
-                      progress=not args.no_progress)
+    report = evaluate(scenario, objects, args.trials, args.seed, progress=not args.no_progress, backend=backend)
     write_report(report, args.json)
     print(format_table(report))
     if args.json:
@@ -27,7 +35,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0)
     p.add_argument("--json", type=output_file((".json",)), default=None,
                    help="write the report (per-trial results and rates) here")
-    p.add_argument("--workers", type=integer(1, 256), default=1)
+    add_backend_args(p, "trials")
     add_scenario_args(p)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run)

@@ -3,7 +3,7 @@
     hybrid-ctrl train --model NAME --data demos.h5 [more.h5 ...] --epochs N --out DIR [--lr 1e-5]
                       [--batch 100] [--target q_measured|q_commanded] [--no-labels] [--seed S] [--resume]
                       [--plugin my_models.py] [--conv GraphConv] [--conv-option K=3]
-                      [--device auto|cpu|cuda] [--threads K] [--no-progress]
+                      [--device auto|cpu|cuda] [--threads K] [--ddp N] [--no-progress]
 
 Models: model-i, model-ii, model-iii, model-iv (the paper's Table I), gcn-compact, and any model
 a ``--plugin`` file or module registers (``learned_prior.registry.register_model``); ``--conv``
@@ -12,7 +12,9 @@ Defaults are the paper's (Adam lr 1e-5, betas 0.9/0.999, eps 1e-8, batch 100); `
 is the total (``--resume`` continues ``DIR/last.pt`` up to it). Writes DIR/metrics.csv,
 DIR/best.pt (lowest validation loss) and DIR/last.pt. At lr 1e-5 a few CPU epochs will not
 converge (the paper ran 5,000 on a GPU): on a CPU try ``--model gcn-compact --lr 1e-3``.
-See ``learned_prior.train``.
+``--ddp N`` trains in N processes on this machine (DistributedDataParallel: gloo on CPU, NCCL
+with one GPU each on CUDA; ``--batch`` stays the global batch); under ``torchrun`` every process
+runs this command without it. See ``learned_prior.train`` and ``learned_prior.distributed``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import sys
 
 import yaml
 
+from hybrid_ctrl.cli_args import integer
+from learned_prior import distributed
 from learned_prior.checkpoint import CheckpointError
 from learned_prior.demos import DemoFormatError
 from learned_prior.preprocess import PreprocessConfig
@@ -57,7 +61,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and the train/validation split")
     p.add_argument("--resume", action="store_true", help="continue DIR/last.pt")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (per process)")
+    p.add_argument("--ddp", type=integer(1, 1024), default=1, metavar="N",
+                   help="train in N processes on this machine (DistributedDataParallel; --batch is the global "
+                        "batch); under torchrun leave it out")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.set_defaults(func=run)
 
@@ -91,7 +98,9 @@ def run(args) -> int:
                       preprocess=PreprocessConfig(seed=args.seed, target_source=args.target),
                       model_overrides=_overrides(args), plugins=list(args.plugins))
     try:
-        summary = train(cfg)
+        if args.ddp > 1 and distributed.from_environment().world > 1:
+            raise ValueError("--ddp: this process is already one of a torchrun group; leave --ddp out")
+        summary = distributed.spawn(args.ddp, train, cfg, threads=args.threads) if args.ddp > 1 else train(cfg)
     except (DemoFormatError, CheckpointError, ValueError, KeyError) as error:
         print(f"error: {error.args[0] if isinstance(error, KeyError) else error}", file=sys.stderr)
         return 2
@@ -99,5 +108,6 @@ def run(args) -> int:
         print(f"\ninterrupted: {args.out}/last.pt holds the last finished epoch; add --resume to continue",
               file=sys.stderr)
         return 130
-    print(json.dumps(summary, indent=2))
+    if distributed.from_environment().main:  # under torchrun: one summary for the group
+        print(json.dumps(summary, indent=2))
     return 0

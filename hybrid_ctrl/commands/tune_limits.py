@@ -1,16 +1,26 @@
 """``hybrid-ctrl tune-limits``: sweep the force limits per label class, keep the lowest that grasp."""
 
-from hybrid_ctrl.cli_args import add_scenario_args, integer, number, numbers, output_file, scenario_from_args
+from hybrid_ctrl.cli_args import (
+    add_backend_args,
+    add_scenario_args,
+    backend_from_args,
+    integer,
+    number,
+    numbers,
+    output_file,
+    scenario_from_args,
+)
 from hybrid_ctrl.experiments.tune_limits import format_table, tune_limits
 from plant.objects import load_catalog
 
 
 def _run(args) -> int:
     scenario = scenario_from_args(args)
+    backend = backend_from_args(args)
     objects = load_catalog(scenario.station.catalog or None).names(args.objects)
     report = tune_limits(scenario, objects, args.trials, args.out, seed=args.seed, scales=args.scales,
-                         target_success=args.target_success, workers=args.workers, base_limits=args.limits,
-                         progress=not args.no_progress)
+                         target_success=args.target_success, base_limits=args.limits,
+                         progress=not args.no_progress, backend=backend)
     print(format_table(report))
     out = report["outputs"]
     if out.get("limits"):
@@ -28,7 +38,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--trials", type=integer(1), default=3, help="trials per object and scale")
     p.add_argument("--out", type=output_file((".yaml", ".yml")), required=True,
                    help="tuned limits YAML; the sweep's .json and .png go next to it")
-    p.add_argument("--workers", type=integer(1, 256), default=1)
+    add_backend_args(p, "runs")
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0)
     p.add_argument("--scales", type=numbers(0.0, 100.0), default=[0.5, 0.7, 0.85, 1.0, 1.3],
                    help="comma-separated factors on each class's finger/total limits")

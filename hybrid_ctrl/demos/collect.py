@@ -7,14 +7,19 @@ on the order they finish. The first successful attempt is kept (the paper keeps 
 trials only); ``keep_failed`` keeps the last attempt of a slot that never succeeded, marked
 ``success = False`` (for tests and debugging).
 
-**Crash safety.** Each finished trial becomes its own single-trial demos file
-``<out>.parts/<object>__<kkkk>.h5`` (temp file + fsync + os.replace), written by the worker
-(a spawned process) that simulated it, so compression runs in parallel and no trial is
-pickled through a pipe; only the parent merges. At the end, and on any exception or Ctrl-C, the parent merges ``<out>``
-and the shards into a temp file and os.replace's it over ``<out>``, then deletes the merged
-shards. A kill at any moment leaves ``<out>`` either absent or the previous complete file,
-and every shard complete; a rerun counts the trials in ``<out>`` and in the shards as done.
-Rewriting ``<out>`` copies stored chunks (no decompression), so the cost is linear.
+The slots run on a backend (:mod:`hybrid_ctrl.parallel`: this process, spawned processes or
+a Ray cluster); the worker that simulated a slot also compresses it into the bytes of a
+single-trial demos file, so compression runs in parallel and the worker needs no access to
+``<out>`` (it may be on another machine).
+
+**Crash safety.** The parent writes each finished trial as its own shard
+``<out>.parts/<object>__<kkkk>.h5`` (temp file + fsync + os.replace) as its result arrives,
+once per slot: a Ray task whose worker died is run again and its one result is stored once.
+At the end, and on any exception or Ctrl-C, the parent merges ``<out>`` and the shards into a
+temp file and os.replace's it over ``<out>``, then deletes the merged shards. A kill at any
+moment leaves ``<out>`` either absent or the previous complete file, and every shard
+complete; a rerun counts the trials in ``<out>`` and in the shards as done. Rewriting
+``<out>`` copies stored chunks (no decompression), so the cost is linear.
 """
 
 from __future__ import annotations
@@ -22,9 +27,11 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import multiprocessing
+import os
 import signal
 import sys
+import tempfile
+from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, List, Optional
@@ -34,6 +41,7 @@ from tqdm import tqdm
 
 from hybrid_ctrl import __version__
 from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.parallel import Backend, as_completed
 from hybrid_ctrl.scenario import load_scenario, validate
 from learned_prior.demos import (
     DemoFormatError,
@@ -59,7 +67,8 @@ class CollectConfig:
     out: Path
     objects: str = "train"
     trials: int = 10
-    workers: int = 1
+    workers: int = 1  # local processes, when no backend is given
+    backend: Optional[Backend] = None  # where the slots run (default: ``workers`` local processes)
     scenario: Optional[str] = None
     catalog: Optional[str] = None
     seed: int = 0
@@ -145,16 +154,35 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def shard_bytes(header: Header, trial: Trial) -> bytes:
+    """The bytes of a single-trial demos file holding ``trial`` (compressed as ``write_demos`` does)."""
+    with tempfile.TemporaryDirectory(prefix="hybrid-ctrl-shard-") as folder:
+        return write_demos(Path(folder) / "shard.h5", header, [trial]).read_bytes()
+
+
 def _run_job(args) -> tuple:
-    """One slot, its shard written where it was simulated (in parallel, no 16 MB trial through
-    the pipe); the parent gets the outcome only."""
-    scenario, obj, k, max_attempts, keep_failed, episode_fn, out, header = args
+    """One slot, simulated and compressed where it runs; -> (obj, k, reply with the shard's
+    bytes, or None when nothing is stored)."""
+    scenario, obj, k, max_attempts, keep_failed, episode_fn, header = args
     reply = run_slot(scenario, obj, k, max_attempts, keep_failed, episode_fn)
     trial = reply.pop("trial")
-    if trial is not None:
-        write_demos(_shard_path(out, trial_id(obj, k)), header, [trial])
-    reply["stored"] = trial is not None
+    reply["shard"] = None if trial is None else shard_bytes(header, trial)
     return obj, k, reply
+
+
+def _store_shard(path: Path, data: bytes) -> None:
+    """Write a shard's bytes atomically: temp file beside it, fsync, os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _shard_dir(out: Path) -> Path:
@@ -225,6 +253,7 @@ def collect(cfg: CollectConfig, episode_fn: Optional[Callable] = None) -> Collec
         raise ConfigError("collect", "trials", f"expected 1..{DRAW_STRIDE}, got {cfg.trials}")
     if cfg.max_attempts < 1 or cfg.workers < 1:
         raise ConfigError("collect", "max_attempts/workers", "expected at least 1")
+    backend = cfg.backend or Backend(workers=cfg.workers)
     out = Path(cfg.out)
     scenario = base_scenario(cfg)
     objects = load_catalog(scenario.station.catalog or None).names(cfg.objects)
@@ -242,25 +271,17 @@ def collect(cfg: CollectConfig, episode_fn: Optional[Callable] = None) -> Collec
         tid = trial_id(obj, k)
         if reply.get("failed"):
             result.failed.append(tid)
-        if reply["stored"]:
+        if reply["shard"] is not None:
+            _store_shard(_shard_path(out, tid), reply["shard"])
             result.collected.append(tid)
         bar.set_postfix(stored=len(result.collected), failed=len(result.failed), refresh=False)
         bar.update(1)
 
     try:
-        args = [(scenario, o, k, cfg.max_attempts, cfg.keep_failed, episode_fn, out, header) for o, k in jobs]
-        if cfg.workers == 1 or len(jobs) <= 1:
-            for job in args:
-                record(*_run_job(job))
-        else:
-            pool = multiprocessing.get_context("spawn").Pool(cfg.workers, initializer=_worker_init)
-            try:
-                for obj, k, reply in pool.imap_unordered(_run_job, args):
-                    record(obj, k, reply)
-                pool.close()
-            finally:
-                pool.terminate()  # on Ctrl-C or an error: stop the running episodes now
-                pool.join()
+        args = [(scenario, o, k, cfg.max_attempts, cfg.keep_failed, episode_fn, header) for o, k in jobs]
+        with closing(as_completed(_run_job, args, backend, initializer=_worker_init)) as finished:
+            for _, (obj, k, reply) in finished:  # on Ctrl-C or an error: closing stops the running episodes
+                record(obj, k, reply)
     finally:
         bar.close()
         finalize(out, header, key)

@@ -1,7 +1,8 @@
 """Evaluation: N randomised trials per object, per-object and overall success rates.
 
 Trial k of object o uses the scenario's randomisation with trial index k, so a run is
-reproducible from (scenario, seed). Workers run episodes in separate processes.
+reproducible from (scenario, seed). The episodes run on a backend (:mod:`hybrid_ctrl.parallel`:
+spawned processes or a Ray cluster), with equal results on each.
 """
 
 import copy
@@ -10,7 +11,7 @@ from typing import Dict, List, Optional
 
 from hybrid_ctrl.controller import load_safety_limits
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.parallel import parallel_map
+from hybrid_ctrl.parallel import Backend, parallel_map
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 from hybrid_ctrl.summary import write_json_atomic
 from plant.objects import load_catalog
@@ -58,11 +59,12 @@ def max_present(values):
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
-             progress: bool = True) -> Dict:
-    """Run ``trials`` episodes per object; returns per-trial results and success rates."""
+             progress: bool = True, backend: Optional[Backend] = None) -> Dict:
+    """Run ``trials`` episodes per object on ``backend`` (default: ``workers`` local processes);
+    returns per-trial results (in the order object, trial) and success rates."""
     taxel_max = load_safety_limits(scenario).taxel_max  # the skin's own limit, N on one taxel
     tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
-    results = parallel_map(_run_one, tasks, workers, progress, "evaluate", "trial")
+    results = parallel_map(_run_one, tasks, backend or workers, progress, "evaluate", "trial")
     per_object = {}
     for name in objects:
         rows = [r for r in results if r["object"] == name]

@@ -20,13 +20,12 @@ class: success rate and the peak measured total force against the total limit).
 from __future__ import annotations
 
 import dataclasses
-import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.experiments.evaluate import max_present, mean_present, trial_scenario
-from hybrid_ctrl.parallel import parallel_map
+from hybrid_ctrl.parallel import Backend, parallel_map, text_file
 from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.summary import write_json_atomic
 from plant.objects import load_catalog
@@ -126,8 +125,10 @@ def choose_scale(rates: Dict[float, float], target: float) -> Tuple[float, bool]
 
 def _run_one(task) -> dict:
     """One run's results; a simulation that fails (e.g. diverges) is a failed run carrying its
-    error, as in :func:`hybrid_ctrl.evaluate.evaluate`."""
-    scenario, trial, key, scale = task
+    error, as in :func:`hybrid_ctrl.evaluate.evaluate`. The task carries its scaled limits table
+    as YAML text (the worker may be on another machine), written here to a local file."""
+    scenario, trial, key, scale, limits_text = task
+    scenario.safety.limits = str(text_file(limits_text, ".yaml"))
 
     try:
         summary = run_episode(scenario, trial=trial)
@@ -140,27 +141,25 @@ def _run_one(task) -> dict:
     return row
 
 
-def _tasks(scenario: Scenario, classes: Dict[str, List[str]], scales, trials: int, seed: int,
-           base, workdir: Path) -> list:
+def _tasks(scenario: Scenario, classes: Dict[str, List[str]], scales, trials: int, seed: int, base) -> list:
     tasks = []
     for key, names in classes.items():
         for scale in scales:
-            table = scale_table(base, key, scale, names)
-            path = write_limits(table, workdir / f"limits_{key}_{scale:g}.yaml")
+            text = limits_yaml(scale_table(base, key, scale, names))
             for name in names:
                 s = trial_scenario(scenario, name, seed)
                 s.safety.enabled = True
-                s.safety.limits = str(path)
                 s.safety.labels_override = []
-                tasks += [(s, k, key, float(scale)) for k in range(trials)]
+                tasks += [(s, k, key, float(scale), text) for k in range(trials)]
     return tasks
 
 
 def sweep(scenario: Scenario, objects: Sequence[str], trials: int, seed: int = 0,
           scales: Sequence[float] = DEFAULT_SCALES, target_success: float = 0.9, workers: int = 1,
-          base_limits: Optional[str] = None, progress: bool = False) -> dict:
-    """Run the sweep; returns the report (``classes``: per class the runs, rates and the kept
-    scale; ``table``: the tuned :class:`safety_qp.limits.LimitsTable`, not JSON)."""
+          base_limits: Optional[str] = None, progress: bool = False, backend: Optional[Backend] = None) -> dict:
+    """Run the sweep on ``backend`` (default: ``workers`` local processes); returns the report
+    (``classes``: per class the runs, rates and the kept scale; ``table``: the tuned
+    :class:`safety_qp.limits.LimitsTable`, not JSON)."""
 
     if trials < 1:
         raise ValueError(f"trials: expected at least 1, got {trials}")
@@ -173,9 +172,8 @@ def sweep(scenario: Scenario, objects: Sequence[str], trials: int, seed: int = 0
     classes: Dict[str, List[str]] = {}
     for name in objects:
         classes.setdefault(catalog.get(name).label_class, []).append(name)
-    with tempfile.TemporaryDirectory(prefix="tune-limits-") as tmp:
-        tasks = _tasks(scenario, classes, scales, trials, seed, base, Path(tmp))
-        results = _run(tasks, workers, progress)
+    tasks = _tasks(scenario, classes, scales, trials, seed, base)
+    results = parallel_map(_run_one, tasks, backend or workers, progress, "tune-limits", "run")
     report_classes = {}
     table = base
     for key, names in classes.items():
@@ -223,10 +221,6 @@ def sweep(scenario: Scenario, objects: Sequence[str], trials: int, seed: int = 0
 def _effective_limit(table, key: str, names: Sequence[str]) -> float:
     """The smallest total limit the filter uses for the class's objects (overrides included)."""
     return min(table.row(key, name).total_max for name in names)
-
-
-def _run(tasks, workers: int, progress: bool) -> List[dict]:
-    return parallel_map(_run_one, tasks, workers, progress, "tune-limits", "run")
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -288,11 +282,11 @@ def outputs_for(out: Path | str) -> Tuple[Path, Path, Path]:
 
 def tune_limits(scenario: Scenario, objects: Sequence[str], trials: int, out: Path | str, seed: int = 0,
                 scales: Sequence[float] = DEFAULT_SCALES, target_success: float = 0.9, workers: int = 1,
-                base_limits: Optional[str] = None, progress: bool = False) -> dict:
+                base_limits: Optional[str] = None, progress: bool = False, backend: Optional[Backend] = None) -> dict:
     """Run :func:`sweep`; write the sweep JSON and PNG next to ``out``, and the tuned limits YAML
     ``out`` only when every swept class reached ``target_success`` at some scale (a table with a
     class known to miss the target is not written; ``outputs.limits`` is then None)."""
-    report = sweep(scenario, objects, trials, seed, scales, target_success, workers, base_limits, progress)
+    report = sweep(scenario, objects, trials, seed, scales, target_success, workers, base_limits, progress, backend)
     yaml_path, json_path, png_path = outputs_for(out)
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
     missed = [key for key, entry in report["classes"].items() if not entry["reached_target"]]
