@@ -7,13 +7,15 @@ YAML, diagrams built in the workers) with the scripted controller on ``objects x
 episodes, once per configuration: local with 1 worker (in this process), local with 2 (a
 spawned pool), then Ray with 1 and 2 tasks in flight on one local 2-CPU instance (loopback).
 
-``episodes_per_s`` is episodes over the wall time of the whole ``evaluate`` call, as a command
-sees it: the local pool's process start-up (each call spawns its workers, which import Drake)
-is inside it; Ray's start-up is paid once per session and reported apart
-(``ray_start_s``: ``ray.init``; ``ray_warmup_s``: two tasks that start and import the workers).
-``pool_start_s`` is the same import cost measured for a local pool of 2 on trivial tasks.
-Goals: Ray within 10 % of local at 2 workers, and 2 workers at least 1.7x one.
-Every configuration's per-trial results are checked equal (wall-clock fields aside).
+Start-up is measured apart from throughput. ``ray_start_s`` is ``ray.init``; ``ray_warmup_s``
+two tasks that start the Ray workers and import what an episode needs (paid once per session:
+the workers are kept). A local pool is started by every call, so its start
+(``pool_start_s``: the same two tasks on a fresh pool of 2) is inside each local 2-worker call.
+Per configuration: ``wall_s`` and ``episodes_per_s`` of the whole ``evaluate`` call, and
+``episodes_per_s_running`` with the start-up that call paid taken out (the pool's for local
+with 2 workers, none otherwise), which the goals are read on: Ray within 10 % of local at 2
+workers, and 2 workers at least 1.7x one. Every configuration's per-trial results are checked
+equal to the first's (wall-clock fields aside).
 """
 
 import argparse
@@ -22,6 +24,7 @@ import os
 import platform
 import time
 
+from hybrid_ctrl.cli_args import integer, number
 from hybrid_ctrl.experiments.evaluate import evaluate
 from hybrid_ctrl.parallel import Backend, parallel_map, start_local_ray
 from hybrid_ctrl.scenario import load_scenario
@@ -47,13 +50,17 @@ def trial_rows(report: dict) -> list:
     return [{k: v for k, v in row.items() if k not in WALL_CLOCK} for row in report["results"]]
 
 
-def main() -> None:
+def parse_args():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--objects", default="sponge,purse")
-    parser.add_argument("--trials", type=int, default=4, help="trials per object")
-    parser.add_argument("--duration", type=float, default=2.0, help="s per episode")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    parser.add_argument("--objects", default="sponge,purse", help="comma-separated object names")
+    parser.add_argument("--trials", type=integer(1), default=4, help="trials per object")
+    parser.add_argument("--duration", type=number(0.0), default=2.0, help="s per episode")
+    parser.add_argument("--seed", type=integer(0), default=0)
+    return parser.parse_args()
+
+
+def main() -> None:
+    args = parse_args()
     scenario = load_scenario()
     scenario.duration = args.duration
     objects = args.objects.split(",")
@@ -61,7 +68,6 @@ def main() -> None:
     load_before = [round(v, 2) for v in os.getloadavg()]
 
     _, pool_start = timed(parallel_map, warm, [0.0, 0.0], Backend("local", workers=2))
-    configs = [("local", 1), ("local", 2)]
     runs, reference = [], None
 
     def run(kind: str, workers: int) -> None:
@@ -70,18 +76,21 @@ def main() -> None:
                              backend=Backend(kind, workers=workers))
         rows = trial_rows(report)
         reference = reference or rows
+        start = pool_start if (kind, workers) == ("local", 2) else 0.0
         runs.append({"backend": kind, "workers": workers, "episodes": episodes, "wall_s": round(wall, 2),
-                     "episodes_per_s": round(episodes / wall, 3), "results_equal_to_first": rows == reference})
+                     "episodes_per_s": round(episodes / wall, 3),
+                     "episodes_per_s_running": round(episodes / max(wall - start, 1e-9), 3),
+                     "results_equal_to_first": rows == reference})
 
-    for kind, workers in configs:
-        run(kind, workers)
+    for workers in (1, 2):
+        run("local", workers)
     ray, ray_start = timed(start_local_ray, 2)
     _, ray_warmup = timed(parallel_map, warm, [1.0, 1.0], Backend("ray", workers=2))
     for workers in (1, 2):
         run("ray", workers)
     ray.shutdown()
 
-    rate = {(r["backend"], r["workers"]): r["episodes_per_s"] for r in runs}
+    rate = {(r["backend"], r["workers"]): r["episodes_per_s_running"] for r in runs}
     out = {"benchmark": "scale", "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
            "load_average_before": load_before, "load_average_after": [round(v, 2) for v in os.getloadavg()],
            "objects": objects, "trials": args.trials, "duration_s": args.duration, "episodes": episodes,

@@ -191,10 +191,16 @@ def _ray_completed(function, packed, backend: Backend) -> Iterator[Tuple[int, An
             ray.cancel(ref, force=True)
 
 
-def _ray_module():
+def _ray_module(local: bool):
     """The ``ray`` module; Ray is an optional dependency (``pip install -e ".[ray]"``), so it is
-    imported here, when the ray backend is used, and nowhere else at import time."""
+    imported here, when the ray backend is used, and nowhere else at import time.
+
+    ``local``: a local instance is to be started. Ray resolves a node address of 127.0.0.1 to
+    the machine's outward address unless it believes it runs outside a cluster, which it reads
+    from the environment when it is imported; hence the variable set first."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # Ray's usage report would leave the machine
+    if local:
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:
         import ray  # optional dependency, see the docstring
     except ImportError as error:
@@ -204,12 +210,8 @@ def _ray_module():
 
 def start_local_ray(cpus: Optional[int] = None):
     """Start a local Ray instance (no dashboard) whose servers listen on loopback only; -> ray.
-
-    Ray resolves a node address of 127.0.0.1 to the machine's outward address unless it
-    believes it runs outside a cluster, hence the environment variable set first (it must
-    precede the import of ``ray``); the node address is checked afterwards."""
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    ray = _ray_module()
+    The node address is checked once it runs (see :func:`_ray_module`)."""
+    ray = _ray_module(local=True)
     ray.init(num_cpus=int(cpus or os.cpu_count() or 1), include_dashboard=False, _node_ip_address=LOOPBACK,
              logging_level="WARNING")
     address = ray.util.get_node_ip_address()
@@ -223,7 +225,7 @@ def start_local_ray(cpus: Optional[int] = None):
 def connect_ray(backend: Backend):
     """The ``ray`` module, connected: to a Ray session this process already has, else to the
     cluster at ``backend.address``, else to a new local instance (:func:`start_local_ray`)."""
-    ray = _ray_module()
+    ray = _ray_module(local=not backend.address)
     if ray.is_initialized():
         return ray
     if backend.address:

@@ -1,4 +1,5 @@
 """The task backends: order, scenarios as YAML, the command-line flags (local only, no Ray)."""
+import math
 import time
 
 import pytest
@@ -20,9 +21,11 @@ def changed_scenario(task):
     return type(scenario).__name__, scenario.station.object, trial
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_results_come_back_in_task_order(workers):
-    assert parallel_map(slow_square, list(range(6)), workers) == [x * x for x in range(6)]
+def test_results_come_back_in_task_order():
+    # a library function: the spawned workers import it (and hybrid_ctrl.parallel), not this module
+    sizes = [60_000, 10, 40_000, 20, 30_000, 30]  # the small ones finish first
+    assert parallel_map(math.factorial, sizes, 2) == [math.factorial(n) for n in sizes]
+    assert parallel_map(slow_square, list(range(6)), 1) == [x * x for x in range(6)]
 
 
 def test_as_completed_yields_every_task_once_with_its_index():

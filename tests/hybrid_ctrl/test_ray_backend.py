@@ -12,7 +12,7 @@ import pytest
 
 from hybrid_ctrl.cli import main
 from hybrid_ctrl.demos.collect import CollectConfig, collect
-from hybrid_ctrl.parallel import LOOPBACK, Backend, parallel_map, start_local_ray
+from hybrid_ctrl.parallel import LOOPBACK, Backend, connect_ray, parallel_map
 from learned_prior.demos import load_demos
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason='needs pip install -e ".[ray]"')
@@ -21,7 +21,7 @@ WALL_CLOCK = ("real_time_factor",)  # per-trial fields that measure the machine,
 
 @pytest.fixture(scope="module")
 def cluster():
-    ray = start_local_ray(2)  # imports ray after setting what keeps it on loopback
+    ray = connect_ray(Backend("ray", workers=2))  # a new local instance, as a command starts it
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # this test module is not importable there
     yield ray
     ray.shutdown()

@@ -1,9 +1,7 @@
 """Training in 2 DDP processes (gloo, CPU) takes the steps of one process at the same global batch."""
-import csv
-
 import pytest
 import torch
-from test_train import _config, trials
+from test_train import _config, _rows, trials
 
 from learned_prior import distributed
 from learned_prior.checkpoint import read_checkpoint
@@ -19,13 +17,9 @@ WEIGHT_RTOL, WEIGHT_ATOL, LOSS_RTOL = 1e-4, 1e-6, 1e-6
 
 
 @pytest.fixture(scope="module")
-def split(layout):
+def samples(layout):
+    """4 synthetic trials, 40 steps each: 90 training samples."""
     return build_split(trials(layout.num_taxels), PreprocessConfig(steps=40))
-
-
-def _rows(path):
-    with open(path) as handle:
-        return list(csv.DictReader(handle))
 
 
 def _assert_same_run(a_dir, b_dir):
@@ -46,27 +40,27 @@ def test_the_global_batch_is_split_by_stride_and_an_empty_share_weighs_nothing()
     assert len(mine) == 1 and weight == 0.0
 
 
-def test_two_processes_match_one_and_resume(tmp_path, split, layout):
+def test_two_processes_match_one_and_resume(tmp_path, samples, layout):
     """90 samples in global batches of 17 (the last one 5: shares of 3 and 2), 2 epochs, then
     a resumed third: the same weights and losses as one process, checkpoints by rank 0 only."""
     quiet = dict(log=lambda *a: None)
     settings = dict(batch=17, seed=3)
-    train(_config(tmp_path / "one", epochs=2, **settings), split, layout, **quiet)
-    summary = distributed.spawn(2, train, _config(tmp_path / "two", epochs=2, **settings), split, layout, threads=1)
+    train(_config(tmp_path / "one", epochs=2, **settings), samples, layout, **quiet)
+    summary = distributed.spawn(2, train, _config(tmp_path / "two", epochs=2, **settings), samples, layout, threads=1)
     assert summary["processes"] == 2 and summary["epochs_run"] == 2 and summary["train_samples"] == 90
     assert sorted(p.name for p in (tmp_path / "two").iterdir()) == ["best.pt", "last.pt", "metrics.csv"]
     assert read_checkpoint(tmp_path / "two" / "last.pt")["training"]["processes"] == 2
     _assert_same_run(tmp_path / "one", tmp_path / "two")
 
-    train(_config(tmp_path / "one", epochs=3, resume=True, **settings), split, layout, **quiet)
-    resumed = distributed.spawn(2, train, _config(tmp_path / "two", epochs=3, resume=True, **settings), split, layout,
+    train(_config(tmp_path / "one", epochs=3, resume=True, **settings), samples, layout, **quiet)
+    resumed = distributed.spawn(2, train, _config(tmp_path / "two", epochs=3, resume=True, **settings), samples, layout,
                                 threads=1)
     assert resumed["epochs_run"] == 1 and resumed["last_epoch"] == 3
     assert [int(r["epoch"]) for r in _rows(tmp_path / "two" / "metrics.csv")] == [1, 2, 3]
     _assert_same_run(tmp_path / "one", tmp_path / "two")
 
 
-def test_an_error_in_the_processes_reaches_the_caller(tmp_path, split, layout):
+def test_an_error_in_the_processes_reaches_the_caller(tmp_path, samples, layout):
     bad = _config(tmp_path / "bad", model="no-such-model")
     with pytest.raises(KeyError, match="no-such-model"):
-        distributed.spawn(2, train, bad, split, layout, threads=1)
+        distributed.spawn(2, train, bad, samples, layout, threads=1)
