@@ -1,7 +1,8 @@
 """``hybrid-ctrl collect``: scripted demonstrations into one HDF5 file.
 
     hybrid-ctrl collect [--objects train|untrained|all|a,b] [--trials 10] [--out demos.h5]
-                        [--workers K] [--backend local|ray] [--ray-address HOST:PORT] [--scenario FILE] [--catalog FILE] [--seed S]
+                        [--workers K] [--backend local|ray] [--ray-address HOST:PORT]
+                        [--scenario FILE] [--catalog FILE] [--seed S]
                         [--duration 17] [--max-attempts-per-trial 3] [--keep-failed]
                         [--no-progress] [--no-summary]
 
