@@ -11,7 +11,7 @@ import copy
 from typing import List, Sequence
 
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.parallel import parallel_map
+from hybrid_ctrl.parallel import Backend, parallel_map
 from hybrid_ctrl.scenario import Scenario
 from plant.objects import load_catalog
 
@@ -46,11 +46,12 @@ def run_trial(task) -> dict:
     return {k: summary.get(k) for k in TRIAL_KEYS}
 
 
-def run_trials(scenario: Scenario, objects: Sequence[str], trials: int, seed: int, workers: int = 1,
+def run_trials(scenario: Scenario, objects: Sequence[str], trials: int, seed: int, backend: Backend | int = 1,
                progress: bool = False, desc: str = "trials") -> List[dict]:
-    """Rows of ``trials`` trials per object, in (object, trial) order."""
+    """Rows of ``trials`` trials per object, in (object, trial) order, run on ``backend`` (a
+    :class:`hybrid_ctrl.parallel.Backend`, or a number of local worker processes)."""
     tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
-    return parallel_map(run_trial, tasks, workers, progress, desc, "trial")
+    return parallel_map(run_trial, tasks, backend, progress, desc, "trial")
 
 
 def long_excursions(row: dict) -> int:

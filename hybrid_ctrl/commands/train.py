@@ -4,7 +4,7 @@
                       [--batch 100] [--target q_measured|q_commanded] [--no-labels] [--seed S]
                       [--resume | --force]
                       [--plugin my_models.py] [--conv GraphConv] [--conv-option K=3]
-                      [--device auto|cpu|cuda] [--threads K] [--no-progress]
+                      [--device auto|cpu|cuda] [--threads K] [--ddp N] [--no-progress]
 
 Models: model-i, model-ii, model-iii, model-iv (the paper's Table I), gcn-compact, and any model
 a ``--plugin`` file or module registers (``learned_prior.registry.register_model``); ``--conv``
@@ -17,6 +17,9 @@ unless ``--resume`` (continue it) or ``--force`` (replace it). Prints the summar
 At lr 1e-5 a few CPU epochs will not converge (the paper ran 5,000 on a GPU): on a CPU try
 ``--model gcn-compact --lr 1e-3``.
 See ``learned_prior.train``.
+``--ddp N`` trains in N processes on this machine (DistributedDataParallel: gloo on CPU, NCCL
+with one GPU each on CUDA; ``--batch`` stays the global batch); under ``torchrun`` every process
+runs this command without it. See ``learned_prior.distributed``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from pathlib import Path
 import yaml
 
 from hybrid_ctrl.cli_args import integer, number
+from learned_prior import distributed
 from learned_prior.preprocess import PreprocessConfig
 from learned_prior.train import MAX_SEED, TrainConfig, train
 from plant.jsonio import dumps
@@ -66,7 +70,10 @@ def add_parser(subparsers) -> None:
     again.add_argument("--resume", action="store_true", help="continue DIR/last.pt")
     again.add_argument("--force", action="store_true", help="replace an earlier run's best.pt, last.pt, metrics.csv")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    p.add_argument("--threads", type=integer(1, 4096), default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=integer(1, 4096), default=None, help="torch CPU threads (per process)")
+    p.add_argument("--ddp", type=integer(1, 1024), default=1, metavar="N",
+                   help="train in N processes on this machine (DistributedDataParallel; --batch is the global "
+                        "batch); under torchrun leave it out")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.set_defaults(func=run)
 
@@ -110,7 +117,9 @@ def run(args) -> int:
                       preprocess=PreprocessConfig(seed=args.seed, target_source=args.target),
                       model_overrides=_overrides(args), plugins=list(args.plugins))
     try:
-        summary = train(cfg)
+        if args.ddp > 1 and distributed.from_environment().world > 1:
+            raise ValueError("--ddp: this process is already one of a torchrun group; leave --ddp out")
+        summary = distributed.spawn(args.ddp, train, cfg, threads=args.threads) if args.ddp > 1 else train(cfg)
     except (ValueError, KeyError, OSError) as error:  # DemoFormatError, CheckpointError, ConfigError: ValueErrors
         print(f"error: {error.args[0] if isinstance(error, KeyError) else error}", file=sys.stderr)
         return 2
@@ -119,5 +128,6 @@ def run(args) -> int:
         print(f"\ninterrupted: {last} holds the last finished epoch; add --resume to continue" if last.is_file()
               else "\ninterrupted before the first epoch finished: nothing was written", file=sys.stderr)
         return 130
-    print(dumps(summary))
+    if distributed.from_environment().main:  # under torchrun: one summary for the group
+        print(dumps(summary))
     return 0

@@ -1,23 +1,26 @@
 """Evaluation: N randomised trials per object, per-object and overall success rates.
 
 Trial k of object o uses the scenario's randomisation with trial index k, so a run is
-reproducible from (scenario, seed). Workers run episodes in separate processes.
+reproducible from (scenario, seed). The episodes run on a backend (:mod:`hybrid_ctrl.parallel`:
+spawned processes or a Ray cluster), with equal results on each.
 """
 
 from pathlib import Path
 from typing import Dict, List, Optional
 
 from hybrid_ctrl.controller import load_safety_limits
+from hybrid_ctrl.parallel import Backend
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 from hybrid_ctrl.trials import long_excursions, max_present, mean_present, median_present, run_trials
 from plant.jsonio import write_json_atomic
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
-             progress: bool = True) -> Dict:
-    """Run ``trials`` episodes per object; returns per-trial results and success rates."""
+             progress: bool = True, backend: Optional[Backend] = None) -> Dict:
+    """Run ``trials`` episodes per object on ``backend`` (default: ``workers`` local processes);
+    returns per-trial results (in the order object, trial) and success rates."""
     taxel_max = load_safety_limits(scenario).taxel_max  # the skin's own limit, N on one taxel
-    results = run_trials(scenario, objects, trials, seed, workers, progress, "evaluate")
+    results = run_trials(scenario, objects, trials, seed, backend or workers, progress, "evaluate")
     per_object = {}
     for name in objects:
         rows = [r for r in results if r["object"] == name]
