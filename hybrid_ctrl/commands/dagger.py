@@ -1,7 +1,8 @@
 """``hybrid-ctrl dagger``: train the policy for the filter it runs behind (DAgger rounds).
 
     hybrid-ctrl dagger --out runs/dagger [--rounds 3] [--per-class 4] [--seed 1] [--eval-seed 9000]
-                       [--epochs 8] [--model gcn-lite] [--workers 2] [--scenario FILE] [--families FILE]
+                       [--epochs 8] [--model gcn-lite] [--workers 2] [--backend local|ray] [--ray-address HOST:PORT]
+                       [--scenario FILE] [--families FILE]
 
 Round 0 trains on scripted demonstrations; each later round rolls the last policy out behind
 the safety filter, labels the visited states with the re-planning demonstrator's commands and
@@ -11,7 +12,7 @@ last round's ``policy.pt`` is the checkpoint to use (``--checkpoint`` / ``policy
 
 from pathlib import Path
 
-from hybrid_ctrl.cli_args import integer, number
+from hybrid_ctrl.cli_args import add_backend_args, backend_from_args, integer, number
 from hybrid_ctrl.demos.dagger import DaggerConfig, dagger
 
 
@@ -35,7 +36,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--lr", type=number(0.0, 1.0), default=1e-3)
     p.add_argument("--batch", type=integer(1, 100_000), default=100)
     p.add_argument("--threads", type=integer(1, 256), default=None, help="torch threads for training")
-    p.add_argument("--workers", type=integer(1, 256), default=1, help="simulation processes")
+    add_backend_args(p)
     p.add_argument("--scenario", default=None, help="base scenario YAML (the filter is always on)")
     p.add_argument("--families", default=None, help="class families YAML (default: the built-in one)")
     p.add_argument("--no-progress", dest="progress", action="store_false")
@@ -48,7 +49,7 @@ def run(args) -> int:
                        else args.catalog_objects, seed=args.seed, eval_seed=args.eval_seed,
                        eval_per_class=args.eval_per_class, demo_noise=args.demo_noise, duration=args.duration,
                        demo_trials=args.demo_trials, residual=args.residual, model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
-                       workers=args.workers, progress=args.progress)
+                       workers=args.workers or 1, backend=backend_from_args(args), progress=args.progress)
     summary = dagger(cfg)
     for row in summary["rounds"]:
         print(f"round {row['round']}: success {row['success_rate']:.3f}, peak / limit mean "

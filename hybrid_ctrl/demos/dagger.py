@@ -28,6 +28,7 @@ import matplotlib
 from pydrake.common.yaml import yaml_dump_typed
 
 from hybrid_ctrl.demos.collect import CollectConfig, collect
+from hybrid_ctrl.parallel import Backend
 from hybrid_ctrl.scenario import Scenario, load_scenario, validate
 from hybrid_ctrl.trials import long_excursions, mean_present, median_present, run_trials
 from learned_prior.preprocess import PreprocessConfig
@@ -65,7 +66,8 @@ class DaggerConfig:
     batch: int = 100
     train_fraction: float = 0.9  # of the pooled trials; the rest validate (best.pt is kept)
     threads: Optional[int] = None
-    workers: int = 1
+    workers: int = 1  # local processes, when no backend is given
+    backend: Optional[Backend] = None  # where the episodes run (hybrid_ctrl.parallel; default: workers)
     progress: bool = True
 
 
@@ -126,7 +128,7 @@ def _collect_round(cfg: DaggerConfig, r: int) -> Path:
         write_text_atomic(scenario_file, yaml_dump_typed(round_scenario(cfg, r, catalog)))
     data = here / "data.h5"
     collect(CollectConfig(out=data, objects="all", trials=cfg.demo_trials if r == 0 else 1, workers=cfg.workers,
-                          scenario=str(scenario_file),
+                          backend=cfg.backend, scenario=str(scenario_file),
                           catalog=str(catalog), seed=cfg.seed + r, duration=cfg.duration,
                           max_attempts=3 if r == 0 else 1, keep_failed=r > 0, progress=cfg.progress))
     return data
@@ -156,7 +158,8 @@ def _evaluate_round(cfg: DaggerConfig, r: int, eval_catalog: Path) -> dict:
     scenario = round_scenario(cfg, r + 1, eval_catalog)  # round r's policy, behind the filter
     scenario.expert_labels = False
     objects = load_catalog(eval_catalog).names()
-    rows = run_trials(scenario, objects, 1, cfg.eval_seed, cfg.workers, cfg.progress, f"evaluate round {r}")
+    rows = run_trials(scenario, objects, 1, cfg.eval_seed, cfg.backend or cfg.workers, cfg.progress,
+                      f"evaluate round {r}")
     report = {"round": r, "policy": scenario.policy.checkpoint, "objects": len(objects),
               "success_rate": sum(bool(row["success"]) for row in rows) / len(rows),
               "peak_ratio_mean": mean_present(row["safety_max_force_ratio"] for row in rows),
@@ -202,7 +205,8 @@ def dagger(cfg: DaggerConfig) -> dict:
         _train_round(cfg, r)
         report = _evaluate_round(cfg, r, eval_catalog)
         rounds.append({k: v for k, v in report.items() if k != "results"})
-        summary = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
+        summary = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()
+                              if k != "backend"},
                    "rounds": rounds, "policy": str(round_dir(cfg, r) / "policy.pt")}
         write_json_atomic(out / "dagger.json", summary)
         plot_rounds(rounds, out / "dagger.png")
