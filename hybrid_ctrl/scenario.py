@@ -38,6 +38,7 @@ from plant.objects import SHAPES, ObjectSpec, labels_from_names, load_catalog
 from plant.skin_layout import available_layouts
 from plant.station import CONTACT_MODELS, StationConfig
 from safety_qp.config import SafetyConfig, validate_safety  # noqa: F401 (re-exported)
+from safety_qp.limits import load_limits
 from sims import scenario_path
 
 CONTROLLERS = ("scripted", "policy")
@@ -128,6 +129,7 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if len(st.object_position) != 2:
         raise ConfigError(source, "station.object_position", f"expected [x, y], got {st.object_position!r}")
     validate_safety(scenario.safety, source)
+    _check_limits_objects(scenario, catalog, source)
     if scenario.controller == "policy":
         _validate_policy(scenario, source)
     if scenario.controller_labels_override:
@@ -180,6 +182,19 @@ def _validate_hardware(scenario: Scenario, source: str) -> None:
         raise ConfigError(source, "hardware.hand_height",
                           f"must equal station.hand_height ({scenario.station.hand_height}) in hardware "
                           f"mode (the demonstrator plans with the station's), got {hw.hand_height}")
+
+
+def _check_limits_objects(scenario: Scenario, catalog, source: str) -> None:
+    """Every per-object override in the filter's limits table names an object of the built-in
+    catalog or of the scenario's (a misspelt name would silently never apply)."""
+    if not scenario.safety.enabled and not scenario.safety.limits:
+        return
+    table = load_limits(scenario.safety.limits or None)
+    known = set(catalog.objects) | set(load_catalog().objects)
+    for name in table.objects:
+        if name not in known:
+            raise ConfigError(table.source, f"objects.{name}", f"no such object in the built-in catalog or "
+                                                               f"{catalog.source}: a misspelt name never applies")
 
 
 def load_scenario(path: Optional[Path | str] = None, check: bool = True) -> Scenario:

@@ -175,6 +175,10 @@ def _row(entry: RowEntry, source: str, key: str) -> ClassLimits:
         if name not in fields:
             raise ConfigError(source, f"{key}.{name}", "missing")
     row = ClassLimits(**fields)
+    if row.total_max < row.finger_max:
+        raise ConfigError(source, f"{key}.total_max",
+                          f"expected at least finger_max ({row.finger_max:g}): the hand presses with at least "
+                          f"one finger's force, got {row.total_max:g}")
     if row.min_grip > row.total_max:
         raise ConfigError(source, f"{key}.min_grip",
                           f"expected at most total_max ({row.total_max:g}), got {row.min_grip:g}")

@@ -163,3 +163,28 @@ def test_angles_outside_the_joint_limits_are_refused(tmp_path, capsys):
     q[:, 1] = 40.0  # degrees, not radians
     assert _import(_log(tmp_path / "deg.csv", q, t), tmp_path / "d.h5") == 2
     assert "outside the joint limits, first joint_1 = 40.0 rad" in capsys.readouterr().err
+
+
+def _limits_with(tmp_path, edit):
+    from safety_qp.limits import LIMITS_PATH
+
+    text = LIMITS_PATH.read_text()
+    path = tmp_path / "limits.yaml"
+    path.write_text(edit(text))
+    return path
+
+
+def test_a_total_limit_below_the_finger_limit_is_refused(tmp_path):
+    from safety_qp.limits import load_limits
+
+    path = _limits_with(tmp_path, lambda t: t.replace("{finger_max: 2.0, total_max: 4.0,", "{finger_max: 5.0, total_max: 4.0,"))
+    with pytest.raises(ConfigError, match=r"limits.yaml: default.total_max: expected at least finger_max \(5\)"):
+        load_limits(path)
+
+
+def test_a_per_object_override_for_an_unknown_object_is_refused(tmp_path):
+    path = _limits_with(tmp_path, lambda t: t.replace("  sponge:       {total_max", "  spnge:        {total_max"))
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(f"safety: {{enabled: true, limits: {path}}}\n")
+    with pytest.raises(ConfigError, match=r"limits.yaml: objects.spnge: no such object"):
+        load_scenario(scenario)
