@@ -108,6 +108,14 @@ def backend_from_args(args) -> Backend:
     return Backend(args.backend, workers=args.workers, address=args.ray_address)
 
 
+def batch_from_args(args) -> tuple:
+    """(scenario, object names, backend) of a command that runs trials per object: the scenario
+    of :func:`scenario_from_args`, ``--objects`` in its catalog, :func:`backend_from_args`."""
+    scenario = scenario_from_args(args)
+    objects = load_catalog(scenario.station.catalog or None).names(args.objects)
+    return scenario, objects, backend_from_args(args)
+
+
 def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
     """The scenario of ``--scenario`` (the shipped default when absent) with the flags that are
     given applied (``--object``, ``--catalog``, ``--controller``, ``--checkpoint``, ``--blend``,

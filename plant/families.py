@@ -1,9 +1,9 @@
 """Class families: objects drawn per label class, as data plus a seed.
 
 A families file (``plant/data/families.yaml``; a user's own with ``--families FILE``) gives,
-for each half of a label pair, the range of the property it sets -- ``weight`` the mass,
-``softness`` the hydroelastic modulus and point stiffness, ``slipperiness`` the friction -- and
-the shapes with their weights and dimension ranges. An object of class ``w-s-f`` draws each
+for each label, the range of the property it sets -- ``light``/``heavy`` the mass,
+``hard``/``soft`` the hydroelastic modulus and point stiffness, ``non_slippery``/``slippery``
+the friction -- and the shapes with their weights and dimension ranges. An object of class ``w-s-f`` draws each
 property uniformly in its range and a shape with probability proportional to its weight, each
 dimension uniformly in its range. :func:`draw_catalog` is deterministic in (families, classes,
 count, seed): draw k of class c uses the generator seeded with ``[seed, index of c, k]``, so
@@ -22,8 +22,7 @@ from plant.labels import CLASS_KEYS, LABEL_PAIRS, labels_from_names
 from plant.objects import RANGES, SHAPES, Catalog, ObjectSpec
 
 FAMILIES_PATH = Path(__file__).resolve().parent / "data" / "families.yaml"
-PROPERTIES = {"weight": ("mass",), "softness": ("hydroelastic_modulus", "point_stiffness"),
-              "slipperiness": ("friction",)}
+PROPERTIES = (("mass",), ("hydroelastic_modulus", "point_stiffness"), ("friction",))  # set by each label pair
 
 
 @dataclass
@@ -71,28 +70,15 @@ class FrictionRange:
 
 
 @dataclass
-class WeightFamilies:
+class FamiliesFile:
+    """Per label, the range of the property it sets; the shapes."""
+
     light: MassRange = field(default_factory=MassRange)
     heavy: MassRange = field(default_factory=MassRange)
-
-
-@dataclass
-class SoftnessFamilies:
     hard: StiffnessRange = field(default_factory=StiffnessRange)
     soft: StiffnessRange = field(default_factory=StiffnessRange)
-
-
-@dataclass
-class SlipperinessFamilies:
     non_slippery: FrictionRange = field(default_factory=FrictionRange)
     slippery: FrictionRange = field(default_factory=FrictionRange)
-
-
-@dataclass
-class FamiliesFile:
-    weight: WeightFamilies = field(default_factory=WeightFamilies)
-    softness: SoftnessFamilies = field(default_factory=SoftnessFamilies)
-    slipperiness: SlipperinessFamilies = field(default_factory=SlipperinessFamilies)
     shapes: Dict[str, ShapeFamily] = field(default_factory=dict)
 
 
@@ -104,11 +90,11 @@ def _check_interval(interval, source: str, key: str, low: float, high: float) ->
 
 
 def _check(doc: FamiliesFile, source: str) -> FamiliesFile:
-    for pair, (group, names) in zip(LABEL_PAIRS, PROPERTIES.items()):
+    for pair, names in zip(LABEL_PAIRS, PROPERTIES):
         for label in pair:
             for name in names:
                 low, high, _ = RANGES[name]
-                _check_interval(_range(doc, group, label, name), source, f"{group}.{label}.{name}", low, high)
+                _check_interval(getattr(getattr(doc, label), name), source, f"{label}.{name}", low, high)
     if not doc.shapes:
         raise ConfigError(source, "shapes", "missing")
     low, high, _ = RANGES["dims"]
@@ -134,10 +120,6 @@ def load_families(path: Optional[Path | str] = None) -> FamiliesFile:
     return _check(load_typed(path, FamiliesFile), str(path))
 
 
-def _range(doc: FamiliesFile, group: str, label: str, name: str) -> List[float]:
-    return getattr(getattr(getattr(doc, group), label), name)
-
-
 def _uniform(rng, interval) -> float:
     return float(rng.uniform(interval[0], interval[1]))
 
@@ -152,11 +134,11 @@ def draw_object(families: FamiliesFile, class_key: str, rng: np.random.Generator
     shape = shapes[int(rng.choice(len(shapes), p=p / p.sum()))]
     family = families.shapes[shape]
     dims = [_uniform(rng, r) for dim in SHAPES[shape] for r in family.intervals(dim)]
-    stiff = getattr(families.softness, softness)
+    stiff = getattr(families, softness)
     return ObjectSpec(
         name=name, set=set_name, labels=labels_from_names(labels, "families", class_key), shape=shape,
-        dims=tuple(dims), mass=_uniform(rng, getattr(families.weight, weight).mass),
-        friction=_uniform(rng, getattr(families.slipperiness, slipperiness).friction),
+        dims=tuple(dims), mass=_uniform(rng, getattr(families, weight).mass),
+        friction=_uniform(rng, getattr(families, slipperiness).friction),
         hydroelastic_modulus=_uniform(rng, stiff.hydroelastic_modulus),
         point_stiffness=_uniform(rng, stiff.point_stiffness),
         colour=tuple(float(c) for c in rng.uniform(0.3, 0.95, 3)) + (1.0,),

@@ -1,23 +1,12 @@
 """``hybrid-ctrl evaluate``: randomised trials per object, success rates as JSON."""
 
-from hybrid_ctrl.cli_args import (
-    add_backend_args,
-    add_policy_args,
-    add_scenario_args,
-    backend_from_args,
-    integer,
-    output_file,
-    scenario_from_args,
-)
+from hybrid_ctrl import cli_args
 from hybrid_ctrl.experiments.evaluate import evaluate, format_table, write_report
 from hybrid_ctrl.scenario import CONTROLLERS
-from plant.objects import load_catalog
 
 
 def _run(args) -> int:
-    scenario = scenario_from_args(args)
-    backend = backend_from_args(args)
-    objects = load_catalog(scenario.station.catalog or None).names(args.objects)
+    scenario, objects, backend = cli_args.batch_from_args(args)
     report = evaluate(scenario, objects, args.trials, args.seed, progress=not args.no_progress, backend=backend)
     write_report(report, args.json)
     print(format_table(report))
@@ -29,13 +18,13 @@ def _run(args) -> int:
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="N randomised trials per object; per-object and overall success")
     p.add_argument("--controller", default=None, choices=CONTROLLERS, help="default: the scenario's")
-    add_policy_args(p)
+    cli_args.add_policy_args(p)
     p.add_argument("--objects", default="train", help="train, untrained, all or NAME,NAME,...")
-    p.add_argument("--trials", type=integer(1), default=10)
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0)
-    p.add_argument("--json", type=output_file((".json",)), default=None,
+    p.add_argument("--trials", type=cli_args.integer(1), default=10)
+    p.add_argument("--seed", type=cli_args.integer(0, 2**32 - 1), default=0)
+    p.add_argument("--json", type=cli_args.output_file((".json",)), default=None,
                    help="write the report (per-trial results and rates) here")
-    add_backend_args(p, "trials")
-    add_scenario_args(p)
+    cli_args.add_backend_args(p, "trials")
+    cli_args.add_scenario_args(p)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run)

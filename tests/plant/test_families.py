@@ -25,11 +25,11 @@ def test_every_drawn_object_is_of_its_class_and_inside_the_ranges():
     for spec in draw_catalog(5, 11, families).objects.values():
         weight, softness, slipperiness = spec.label_class.split("-")
         assert spec.name.startswith(spec.label_class)
-        lo, hi = getattr(families.weight, weight).mass
+        lo, hi = getattr(families, weight).mass
         assert lo <= spec.mass <= hi
-        lo, hi = getattr(families.slipperiness, slipperiness).friction
+        lo, hi = getattr(families, slipperiness).friction
         assert lo <= spec.friction <= hi
-        lo, hi = getattr(families.softness, softness).hydroelastic_modulus
+        lo, hi = getattr(families, softness).hydroelastic_modulus
         assert lo <= spec.hydroelastic_modulus <= hi
         shape = families.shapes[spec.shape]
         intervals = [r for dim in ("radius", "length", "size", "semi_axes") for r in shape.intervals(dim)]
@@ -63,7 +63,7 @@ def _replace_section(text: str, section: str, replacement: str) -> str:
 
 
 @pytest.mark.parametrize("edit, key", [
-    ("weight:\n  light: {mass: [0.05, 0.02]}\n", "weight.light.mass"),
+    ("light: {mass: [0.05, 0.02]}\n", "light.mass"),
     ("shapes:\n  cone: {weight: 1}\n", "shapes.cone"),
     ("shapes:\n  box: {weight: 1, size: {low: [0.05, 0.08], high: [0.07, 0.14]}}\n", "shapes.box.size"),
 ])
