@@ -17,6 +17,7 @@ from pathlib import Path
 
 from hybrid_ctrl.cli_args import add_backend_args, add_scenario_args, backend_from_args, integer, output_file
 from hybrid_ctrl.demos.collect import DRAW_STRIDE, CollectConfig, collect
+from hybrid_ctrl.scenario import CONTROLLERS
 from learned_prior.demos import DemoFormatError, complete_ids, open_demos
 from learned_prior.preprocess import build_split, describe_split
 
@@ -24,6 +25,8 @@ from learned_prior.preprocess import build_split, describe_split
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("collect", help="record scripted demonstrations (HDF5)")
     p.add_argument("--objects", default="train", help="train | untrained | all | comma-separated names")
+    p.add_argument("--controller", default="scripted", choices=CONTROLLERS,
+                   help="who drives the hand (default: the scripted demonstrator, whatever the scenario says)")
     p.add_argument("--trials", type=integer(1, DRAW_STRIDE), default=10, help="successful trials per object")
     p.add_argument("--out", type=output_file((".h5", ".hdf5")), default=Path("demos.h5"))
     add_backend_args(p, "trial slots")
@@ -50,6 +53,7 @@ def print_summary(out: Path) -> None:
 
 def run(args) -> int:
     cfg = CollectConfig(out=Path(args.out), objects=args.objects, trials=args.trials, backend=backend_from_args(args),
+                        controller=args.controller,
                         scenario=args.scenario, catalog=args.catalog, seed=args.seed, duration=args.duration,
                         max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress)
     try:

@@ -70,6 +70,7 @@ class CollectConfig:
     workers: int = 1  # local processes, when no backend is given
     backend: Optional[Backend] = None  # where the slots run (default: ``workers`` local processes)
     scenario: Optional[str] = None
+    controller: Optional[str] = None  # replaces the scenario's controller (None: keep it)
     catalog: Optional[str] = None
     seed: int = 0
     duration: float = 17.0
@@ -90,6 +91,8 @@ class CollectResult:
 def base_scenario(cfg: CollectConfig):
     """The scenario every trial starts from (no recording, no Meshcat, the given seed/duration)."""
     scenario = load_scenario(cfg.scenario, check=False)
+    if cfg.controller:
+        scenario.controller = cfg.controller
     if cfg.catalog:
         scenario.station.catalog = str(cfg.catalog)
     scenario.duration = float(cfg.duration)
