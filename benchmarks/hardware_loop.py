@@ -30,6 +30,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from plant.allegro_figures import REVOLUTE_JOINTS
+from plant.hardware_emulator import build_loopback
+from plant.hardware_station import HardwareConfig, build_hardware_station, make_realtime_simulator, wait_for_status
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -46,26 +53,17 @@ def _jitter(times, period):
 
 
 def _config(rate_hz, url):
-    from plant.hardware_station import HardwareConfig
-
     period = 0.003 if round(rate_hz) == 333 else 1.0 / rate_hz
     return HardwareConfig(lcm_url=url, control_period=period, publish_period=period,
                           publish_offset=min(0.001, period / 3))
 
 
 def _hold_source():
-    from pydrake.systems.primitives import ConstantVectorSource
-
-    from plant.allegro_figures import REVOLUTE_JOINTS
-
     q = np.clip(np.full(16, 0.3), [j.lower for j in REVOLUTE_JOINTS], [j.upper for j in REVOLUTE_JOINTS])
     return ConstantVectorSource(q)
 
 
 def one_process(rate_hz: float, duration: float) -> dict:
-    from plant.hardware_emulator import build_loopback
-    from plant.hardware_station import make_realtime_simulator
-
     config = _config(rate_hz, "memq://")
     loop = build_loopback(_hold_source(), config=config)
     publisher = loop.hardware.systems["publisher"]
@@ -89,11 +87,6 @@ def one_process(rate_hz: float, duration: float) -> dict:
 
 
 def controller_role(rate_hz: float, duration: float, url: str) -> dict:
-    from pydrake.lcm import DrakeLcm
-    from pydrake.systems.framework import DiagramBuilder
-
-    from plant.hardware_station import build_hardware_station, make_realtime_simulator, wait_for_status
-
     config = _config(rate_hz, url)
     lcm = DrakeLcm(url)
     seen = wait_for_status(lcm, config.status_channel, 60.0)

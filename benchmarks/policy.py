@@ -58,11 +58,17 @@ import time
 
 import numpy as np
 import torch
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+from torch_geometric.nn import GCNConv
 
+from learned_prior.checkpoint import CheckpointError
 from learned_prior.graph import build_graph
 from learned_prior.inference import InferencePlan
-from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
 from learned_prior.models import MODELS, build_model, count_parameters, model_config
+from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
+from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
 from plant.skin_layout import load_layout
 
 PAPER_SIZE = ("model-i", "model-ii", "model-iii")
@@ -251,11 +257,6 @@ def bench_graph_layers(layout, graph, device, repeats) -> dict:
         used = model.propagation_adjacency()
     out = {"dense": _time(dense, repeats, device), "as_used_in_inference": _time(as_used, repeats, device),
            "as_used_layout": str(used.layout).replace("torch.", "")}
-    try:
-        from torch_geometric.nn import GCNConv
-    except ImportError:
-        out["pyg_gcnconv"] = "skipped (torch_geometric not importable)"
-        return out
     channels = (3,) + MODELS["gcn-compact"].gcn
     pyg = torch.nn.ModuleList(GCNConv(a, b, cached=True) for a, b in zip(channels, channels[1:])).to(device).eval()
     edge_index = graph.edge_index.to(device)
@@ -272,15 +273,6 @@ def bench_graph_layers(layout, graph, device, repeats) -> dict:
 
 def bench_policy(layout, device, repeats) -> dict:
     """GcnPolicy with the shipped checkpoint: predict() and one Simulator tick of 10 ms."""
-    try:
-        from pydrake.systems.analysis import Simulator
-        from pydrake.systems.framework import DiagramBuilder
-        from pydrake.systems.primitives import ConstantVectorSource
-
-        from learned_prior.checkpoint import CheckpointError
-        from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
-    except ImportError as error:
-        return {"skipped": f"not importable: {error}"}
     try:
         policy = GcnPolicy(str(DEFAULT_CHECKPOINT), layout, device=str(device))
     except (CheckpointError, FileNotFoundError) as error:

@@ -44,9 +44,23 @@ import multiprocessing
 import os
 import platform
 import time
+from collections import Counter
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import VectorLogSink
+from pydrake.trajectories import PiecewisePolynomial
+
+from hybrid_ctrl.controller import load_safety_limits
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.scenario import load_scenario
+from hybrid_ctrl.scripted import scripted_keyframes
+from plant.objects import load_catalog
+from plant.station import build_sim_station
+from safety_qp.force_model import FINGERS, ForceModel
+from safety_qp.limits import load_limits
 
 WRONG_LABELS = ["heavy", "hard", "slippery"]
 RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "peak_taxel_normal_force", "palm_share_at_peak",
@@ -57,8 +71,6 @@ RUN_KEYS = ("object", "trial", "success", "peak_total_normal_force", "peak_taxel
 
 
 def _base_scenario(limits: Optional[str], path: Optional[str] = None):
-    from hybrid_ctrl.scenario import load_scenario
-
     scenario = load_scenario(path)
     scenario.recording = False
     scenario.meshcat = False
@@ -69,7 +81,6 @@ def _base_scenario(limits: Optional[str], path: Optional[str] = None):
 
 def _run_one(task) -> dict:
     tag, scenario, trial = task
-    from hybrid_ctrl.episode import run_episode
 
     try:
         summary = run_episode(scenario, trial=trial)
@@ -194,7 +205,6 @@ def summarise_excursions(rows: List[dict]) -> dict:
     """The runs' excursions over 1.1x the total limit (``hybrid_ctrl.excursions``): how many,
     how fast they peak, how much the onset step adds, which part rose most and which contacts
     appeared at onset, and each run's worst one."""
-    from collections import Counter
 
     runs = [r for r in rows if r.get("safety_excursions")]
     every = [e for r in runs for e in r["safety_excursions"]]
@@ -242,9 +252,6 @@ def summarise_wrong_label(rows: List[dict]) -> dict:
 
 
 def _step_source_class():
-    from pydrake.systems.framework import BasicVector, LeafSystem
-    from pydrake.trajectories import PiecewisePolynomial
-
     class StepCommandSource(LeafSystem):
         """The demonstrator's joint targets frozen at ``t_hold``, plus a piecewise-constant
         offset: ``schedule`` [(t, offset (16))], the last entry with t <= now applies."""
@@ -279,14 +286,6 @@ def force_model_check(base, name: str = "potato_chip_cylinder", t_hold: float = 
                       dwell: float = 0.3, settle: float = 0.1, magnitudes=(0.02, 0.035, 0.05),
                       fingers=(0, 1, 3), min_force: float = 0.05, trial: int = 0) -> dict:
     """Commanded flexion steps on a held object: force model's prediction vs the simulator."""
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import VectorLogSink
-
-    from hybrid_ctrl.controller import load_safety_limits
-    from hybrid_ctrl.scripted import scripted_keyframes
-    from plant.station import build_sim_station
-    from safety_qp.force_model import FINGERS, ForceModel
 
     scenario = copy.deepcopy(base)
     scenario.station.object = name
@@ -387,8 +386,6 @@ def main(argv=None) -> dict:
     parser.add_argument("--records", action="store_true", help="include every step of the force-model test")
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
-    from plant.objects import load_catalog
-    from safety_qp.limits import load_limits
 
     parts = {p.strip() for p in args.parts.split(",") if p.strip()}
     base = _base_scenario(args.limits, args.scenario)

@@ -30,7 +30,7 @@ def resolve_trial(demos, key: str) -> str:
 
 
 def plot_trial(path, key: str, out) -> Path:
-    import matplotlib
+    import matplotlib  # heavy, and only the plot needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

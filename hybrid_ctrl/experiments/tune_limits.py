@@ -229,7 +229,7 @@ def plot_sweep(report: dict, path: Path | str) -> Path:
     """Per class, against the scale factor: success rate (bars, left axis) and, on the right
     axis, the peak measured total normal force (max and mean over the runs) with the total
     limit the filter used (the row's, or an object's override); the kept scale is marked."""
-    import matplotlib
+    import matplotlib  # heavy, and only the plot needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
