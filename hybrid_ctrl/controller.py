@@ -171,6 +171,7 @@ def _add_expert(builder, station_diagram, scenario: Scenario, spec: ObjectSpec):
     expert = builder.AddNamedSystem("expert", ReplanningDemonstrator(
         planning_spec(scenario, spec), scenario.station.hand_height, scenario.scripted, scenario.control_period))
     builder.Connect(station_diagram.GetOutputPort(ports.OBJECT_STATE), expert.GetInputPort(ports.OBJECT_STATE))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), expert.GetInputPort(ports.HAND_STATE))
     return expert.GetOutputPort("joint_targets")
 
 
