@@ -110,7 +110,7 @@ def test_simulate_refuses_an_earlier_runs_summary_unless_forced(tmp_path, capsys
 
 def test_a_forced_run_removes_the_old_summary_before_it_starts(tmp_path, monkeypatch):
     """An interrupted run leaves no summary that looks like its own."""
-    import hybrid_ctrl.cli as cli
+    import hybrid_ctrl.commands.simulate as cli
 
     out = tmp_path / "run"
     assert main(["simulate", "--duration", "0.05", "--out", str(out)]) == 0
