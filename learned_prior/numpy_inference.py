@@ -11,7 +11,10 @@ matrix-vector products. Equal to the torch plan to float32 rounding
 Why: at batch 1 the work per operation is small and torch's per-call dispatch (for each of
 about 40 calls) is a large part of a pass, numpy's a small one; numpy's matrix-vector product
 (OpenBLAS) also reads a large weight matrix faster than torch's (``benchmarks/policy.py``
-measures both).
+measures both). For the same reason the products with :math:`\hat A` call scipy's compiled
+CSR kernel (``scipy.sparse._sparsetools.csr_matvecs``, what ``csr_matrix @ dense`` runs after
+its Python dispatch) into a preallocated buffer where the installed scipy has it, and
+``adjacency @ h`` otherwise: the same kernel on the same operands, so the same numbers.
 
 Threads: numpy's BLAS keeps its own thread pool beside torch's. :func:`set_blas_threads` sets
 it (through ``threadpoolctl``) the way ``torch.set_num_threads`` sets torch's; the scenario's
@@ -28,6 +31,11 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from learned_prior.inference import InferencePlan
+
+try:  # scipy's compiled CSR x dense kernel, behind csr_matrix.__matmul__ (absent: the public product)
+    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
+except ImportError:  # pragma: no cover - depends on the installed scipy
+    _csr_matvecs = None
 
 
 def set_blas_threads(threads: int) -> None:
@@ -50,7 +58,9 @@ class NumpyPlan:
     torch's OpenMP threads and OpenBLAS's threads wait on each other.
     """
 
-    def __init__(self, plan: InferencePlan):
+    def __init__(self, plan: InferencePlan, compiled_sparse: bool = True):
+        """``compiled_sparse``: the products with the adjacency through scipy's compiled kernel
+        where available (False: ``adjacency @ h``, the same numbers)."""
         tensors = [w for w, _ in plan.head] + ([plan.adjacency] if plan.adjacency is not None else [])
         if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
             raise ValueError("NumpyPlan runs a float32 plan on the CPU")
@@ -58,18 +68,24 @@ class NumpyPlan:
         self.adjacency: Optional[sp.csr_matrix] = None
         self.layers: List[Tuple[np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray]] = []
         self.reduce = None
+        self._csr = None  # (kernel, rows, cols, indptr, indices, data): the compiled product with the adjacency
         self._x = np.empty(plan.head[0][0].shape[1], np.float32)  # the first FC layer's input, written in place
         if plan.layers:
             adj = plan.adjacency  # CSR: what the model propagates with on a CPU
             self.adjacency = sp.csr_matrix((_array(adj.values()), _array(adj.col_indices()),
                                             _array(adj.crow_indices())), shape=tuple(adj.shape))
             n = self.adjacency.shape[0]
+            a = self.adjacency
+            kernel = _csr_matvecs if compiled_sparse and a.indices.dtype == a.indptr.dtype else None
+            self._csr = None if kernel is None else (kernel, n, n, a.indptr, a.indices, a.data)
             zeros = {}
             for wt, b, first in plan.layers:
                 shape = (n, wt.shape[1])
                 zero = zeros.setdefault(shape, np.zeros(shape, np.float32))
                 bias = np.ascontiguousarray(np.broadcast_to(_array(b), shape))
-                self.layers.append((_array(wt), bias, first, np.empty(shape, np.float32), zero))
+                # the product with the adjacency: (N, C_in) before W (propagate first), else (N, C_out)
+                sparse_out = np.empty((n, wt.shape[0]) if first else shape, np.float32)
+                self.layers.append((_array(wt), bias, first, np.empty(shape, np.float32), zero, sparse_out))
             features = self._x[:n * (plan.reduce[0].shape[0] if plan.reduce is not None else shape[1])]
             if plan.reduce is not None:  # (in, out): h (N, in) @ it, straight into the FC input
                 w, b = plan.reduce
@@ -85,12 +101,12 @@ class NumpyPlan:
             raise ValueError(f"{self.name} was built with labels: pass labels (6,)")
         x = self._x
         if self.layers:
-            adj, h = self.adjacency, tactile
-            for wt, bias, propagate_first, out, zero in self.layers:
+            h = tactile
+            for wt, bias, propagate_first, out, zero, sparse_out in self.layers:
                 if propagate_first:
-                    np.matmul(adj @ h, wt, out=out)
+                    np.matmul(self._propagate(h, sparse_out), wt, out=out)
                 else:
-                    out[...] = adj @ (h @ wt)
+                    out[...] = self._propagate(h @ wt, sparse_out)
                 np.add(out, bias, out=out)
                 np.maximum(out, zero, out=out)
                 h = out
@@ -115,3 +131,13 @@ class NumpyPlan:
             if i < last:
                 np.maximum(x, 0.0, out=x)
         return x + joints if self.residual else x.copy()
+
+    def _propagate(self, h: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """:math:`\hat A h` for h (N, C) float32: into ``out`` (N, C) by the compiled kernel
+        (zeroed, then accumulated, as scipy's product does), else a new array."""
+        if self._csr is None or h.dtype != np.float32:
+            return self.adjacency @ h
+        kernel, rows, cols, indptr, indices, data = self._csr
+        out.fill(0.0)
+        kernel(rows, cols, h.shape[1], indptr, indices, data, np.ascontiguousarray(h).ravel(), out.ravel())
+        return out

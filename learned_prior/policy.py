@@ -41,6 +41,7 @@ Context: one PolicySystem serves one simulation at a time.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Optional, Union
 
@@ -93,6 +94,7 @@ class PolicySystem(LeafSystem):
         self.blend = float(blend)
         n = layout.num_taxels
         self._n = n
+        self._inputs32 = (np.empty((n, 3), np.float32), np.empty(NJ, np.float32), np.empty(6, np.float32))
         self._state = self.DeclareVectorInputPort("hand.state", 2 * NJ)
         self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * n)
         self._labels = self.DeclareVectorInputPort("labels", 6)
@@ -106,9 +108,11 @@ class PolicySystem(LeafSystem):
     def predict(self, q: np.ndarray, tactile: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """One forward pass: q (16,), tactile (3N,) or (N, 3), labels (6,) -> (16,) rad."""
         if self._numpy_plan is not None:
-            return self._numpy_plan(np.asarray(tactile, np.float32).reshape(self._n, 3),
-                                    np.asarray(q, np.float32).reshape(NJ),
-                                    np.asarray(labels, np.float32).reshape(6)).astype(float)
+            t, j, l = self._inputs32  # float32 buffers written in place (the rounding of astype)
+            np.copyto(t, np.reshape(tactile, (self._n, 3)), casting="unsafe")
+            np.copyto(j, np.reshape(q, NJ), casting="unsafe")
+            np.copyto(l, np.reshape(labels, 6), casting="unsafe")
+            return self._numpy_plan(t, j, l).astype(float)
         with torch.inference_mode():
             t = torch.as_tensor(np.asarray(tactile, np.float32).reshape(1, self._n, 3), device=self.device)
             j = torch.as_tensor(np.asarray(q, np.float32).reshape(1, NJ), device=self.device)
@@ -137,10 +141,12 @@ class PolicySystem(LeafSystem):
         status = np.array(context.get_discrete_state(self._status_index).get_value())
         q, tactile, labels = self._inputs(context)
         proposal, held = last, True
-        if all(np.all(np.isfinite(x)) for x in (q, tactile, labels)):
+        # one finite sum vouches for every input (a NaN or inf makes it NaN or inf; an overflow is rechecked)
+        if math.isfinite(float(q.sum()) + float(tactile.sum()) + float(labels.sum())) \
+                or all(np.isfinite(x).all() for x in (q, tactile, labels)):
             pred = self.predict(q, tactile, labels)
             status[STATUS_UPDATES] += 1
-            if np.all(np.isfinite(pred)):
+            if math.isfinite(pred.sum()) or np.isfinite(pred).all():
                 proposal, held = last + self.blend * (pred - last), False
         status[STATUS_HELD] = float(held)
         status[STATUS_HOLDS] += float(held)

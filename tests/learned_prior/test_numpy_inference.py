@@ -54,3 +54,17 @@ def test_set_blas_threads_sets_numpys_blas_pool():
         assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")
     finally:
         set_blas_threads(before)
+
+
+@pytest.mark.parametrize("name, overrides", [c for c in PLAN_CASES if c[0].startswith("gcn") or "gcn" in c[1]])
+def test_the_compiled_sparse_product_gives_the_public_products_numbers(name, overrides, layout):
+    """The products with the adjacency through scipy's compiled kernel (into buffers) are the
+    numbers of ``adjacency @ h`` bit for bit; float64 inputs take the public product."""
+    plan = InferencePlan(trained_like(name, layout, True, **overrides))
+    compiled, public = NumpyPlan(plan), NumpyPlan(plan, compiled_sparse=False)
+    assert compiled._csr is not None and public._csr is None
+    for seed in range(4):
+        tactile, joints, labels = (t[0].numpy() for t in realistic(1, seed=seed))
+        np.testing.assert_array_equal(compiled(tactile, joints, labels), public(tactile, joints, labels))
+        wide = tactile.astype(np.float64)
+        np.testing.assert_allclose(compiled(wide, joints, labels), public(tactile, joints, labels), atol=1e-5)

@@ -76,3 +76,13 @@ def test_policy_from_a_checkpoint_and_its_layout_check(tmp_path, model, layout):
         GcnPolicy(model, layout, blend=0.0)
     with pytest.raises(ValueError, match="368 taxels"):
         GcnPolicy(model, load_layout("xela-368"))
+
+
+def test_finite_inputs_whose_sum_overflows_still_run_the_network(model, layout):
+    """The policy's one-sum check of its inputs is only a shortcut: entries near the float limit
+    (their sum is inf) are finite, so the network runs (its float32 output is then not finite,
+    and held)."""
+    state, tactile, labels = inputs(3)
+    tactile[[0, 3]] = 1.5e308
+    _, status = run(GcnPolicy(model, layout), state, tactile, labels, 0.02)
+    assert status[STATUS_UPDATES] == 2
