@@ -87,6 +87,14 @@ def empty_memory() -> np.ndarray:
     return memory
 
 
+def _all_finite(*arrays: np.ndarray) -> bool:
+    """Every entry of every array finite. One finite sum vouches for all of them (a NaN or inf
+    anywhere makes it NaN or inf); a sum that overflows is checked entry by entry."""
+    if math.isfinite(sum(float(a.sum()) for a in arrays)):
+        return True
+    return all(bool(np.isfinite(a).all()) for a in arrays)
+
+
 class SafetyCore:
     """The filter's state-free logic plus its caches (kinematics, one persistent QP).
 
@@ -128,7 +136,7 @@ class SafetyCore:
 
     def row_for(self, labels: np.ndarray):
         """``(ClassLimits, class index)`` for a label vector (invalid: default row, index -1)."""
-        cache_key = tuple(float(x) for x in labels)
+        cache_key = tuple(np.asarray(labels, dtype=float).tolist())
         hit = self._rows.get(cache_key)
         if hit is None:
             try:
@@ -152,10 +160,12 @@ class SafetyCore:
         servo error, never lowers the prediction below the force measured now."""
         kp = self.force_model.kp
         lag = np.zeros(4)
-        for i in np.flatnonzero(forces.in_contact):
-            j = slice(4 * i, 4 * i + 4)
-            a = forces.gain[i] / forces.k_eff[i]
-            lag[i] = forces.gain[i] @ ((last[j] - q[j]) - a * forces.force[i] / kp[j])
+        gain, k_eff, force = forces.gain, forces.k_eff, forces.force
+        for i, touching in enumerate(forces.in_contact.tolist()):
+            if touching:
+                j = slice(4 * i, 4 * i + 4)
+                a = gain[i] / k_eff[i]
+                lag[i] = gain[i] @ ((last[j] - q[j]) - a * force[i] / kp[j])
         return np.maximum(lag, 0.0)
 
     def remember(self, memory: np.ndarray, forces: ForceLinearisation, hold: np.ndarray, last: np.ndarray,
@@ -206,7 +216,10 @@ class SafetyCore:
         return finger, total
 
     def clip(self, q: np.ndarray) -> np.ndarray:
-        q = np.nan_to_num(np.asarray(q, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+        """``q`` (16) within the joint limits, a NaN or inf entry taken as 0 first (a new array)."""
+        q = np.asarray(q, dtype=float)
+        if not math.isfinite(q.sum()):  # one finite sum vouches for every entry
+            q = np.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)
         return np.clip(q, self.lower, self.upper)
 
     def step(self, proposal, state, tactile, labels, last_command, memory: Optional[np.ndarray] = None) -> TickResult:
@@ -218,10 +231,9 @@ class SafetyCore:
         q = np.asarray(state, dtype=float).reshape(-1)[:NJ]
         tactile = np.asarray(tactile, dtype=float).reshape(-1)
         labels = np.asarray(labels, dtype=float).reshape(-1)
-        labels_ok = labels.shape == (6,) and bool(np.isfinite(labels).all())
+        labels_ok = labels.shape == (6,) and _all_finite(labels)
         row, index = self.row_for(labels) if labels_ok else (self.limits.row(DEFAULT_KEY, self.object_name), -1)
-        if not (labels_ok and np.isfinite(proposal).all() and np.isfinite(q).all()
-                and np.isfinite(tactile).all()):
+        if not (labels_ok and _all_finite(proposal, q, tactile)):
             kept = None if memory is None else np.array(memory, dtype=float, copy=True)
             return TickResult(last, STATUS_NONFINITE, True, False, math.nan, row.total_max, index, memory=kept)
         forces = self.force_model.linearise(q, tactile, row.contact_stiffness)
@@ -257,7 +269,7 @@ class SafetyCore:
     def _set_joint_rates(self, in_contact: np.ndarray) -> None:
         """Step 4d: the joints of a finger the skin reads move at most ``contact_finger_speed``,
         the others at ``max_joint_speed`` (set on the QP only when the contact pattern changes)."""
-        key = tuple(bool(k) for k in in_contact)
+        key = tuple(np.asarray(in_contact, dtype=bool).tolist())
         if key == self._rates_for:
             return
         rates = np.full(NJ, self.qp.settings.rate_limit)
@@ -292,16 +304,11 @@ class SafetyCore:
         inside the joint limits, and its force rows are zero, so every bound still holds). Such a
         finger may be pressing where the skin cannot see (the thumb's unskinned link side) or
         about to touch."""
-        command = command.copy()
-        slowed = False
-        for i in range(4):
-            if in_contact[i] or i in skip:
-                continue
-            j = slice(4 * i, 4 * i + 4)
-            step = np.clip(command[j] - last[j], -r, r)
-            slowed = slowed or bool(np.any(step != command[j] - last[j]))
-            command[j] = last[j] + step
-        return command, slowed
+        free = np.repeat([not (touching or i in skip) for i, touching in enumerate(np.asarray(in_contact).tolist())], 4)
+        delta = command - last
+        step = np.clip(delta, -r, r)
+        slowed = bool(np.any((step != delta) & free))
+        return np.where(free, last + step, command), slowed
 
     def _scale_remembered(self, command, last, remembered, finger_max, total_max, total):
         r"""Scale each remembered finger's step :math:`\delta = x_i - q_{last,i}` by

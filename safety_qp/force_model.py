@@ -113,7 +113,7 @@ class ForceModel:
         positions = np.asarray(layout.positions, dtype=float)
         normals = np.asarray(layout.normals, dtype=float)
         self._palm = np.flatnonzero(fingers == "palm")
-        # per finger: list of (body, taxel indices, positions, normals, r x n in body frame)
+        # per finger: list of (body, taxel indices, r x n in body frame, normals in body frame)
         self._groups = []
         for finger in FINGERS:
             groups = []
@@ -121,9 +121,18 @@ class ForceModel:
                 idx = np.flatnonzero((bodies == body) & (fingers == finger))
                 groups.append((body, idx, np.cross(positions[idx], normals[idx]), normals[idx]))
             self._groups.append(groups)
+        # every group's taxels back to back, for one reduction per tick (the largest reading per group)
+        sizes = [len(g[1]) for groups in self._groups for g in groups]
+        self._group_taxels = np.concatenate([g[1] for groups in self._groups for g in groups]) if sizes \
+            else np.zeros(0, dtype=int)
+        self._group_starts = np.cumsum([0] + sizes[:-1])
+        self._group_finger = [i for i, groups in enumerate(self._groups) for _ in groups]
 
     def linearise(self, q: np.ndarray, tactile: np.ndarray, contact_stiffness: float) -> ForceLinearisation:
-        """The linearisation at measured joint angles ``q`` (16) and skin reading ``tactile`` (3N)."""
+        """The linearisation at measured joint angles ``q`` (16) and skin reading ``tactile`` (3N).
+
+        Only the bodies whose taxels read a force take part (their largest readings come from one
+        reduction over every body's taxels); each such body costs one Jacobian."""
         tactile = np.asarray(tactile, dtype=float)
         if tactile.shape != (3 * self.num_taxels,):
             raise ValueError(f"tactile: expected {3 * self.num_taxels} values, got {tactile.shape}")
@@ -136,30 +145,36 @@ class ForceModel:
         k_servo = np.full(4, np.inf)
         k_eff = np.zeros(4)
         in_contact = np.zeros(4, dtype=bool)
-        kinematics_set = False
+        if len(self._group_starts):
+            # readings are >= 0 (or NaN -> 0): a body reads a force where its largest reading is > 0
+            tops = np.maximum.reduceat(normal[self._group_taxels], self._group_starts).tolist()
+            touched = [i for i, t in zip(self._group_finger, tops) if t > 0.0]
+        else:
+            tops, touched = [], []
+        if touched:
+            self.kinematics.set_positions(q)
+        g = 0
         for i, groups in enumerate(self._groups):
+            if i not in touched:
+                g += len(groups)
+                continue
             a = np.zeros(NUM_JOINTS)
             total = 0.0
             top = 0.0
             for body, idx, r_cross_n_B, n_B in groups:
-                f = normal[idx]
-                s = float(f.sum())
-                if s <= 0.0:
+                t, g = tops[g], g + 1
+                if not t > 0.0:
                     continue
-                if not kinematics_set:
-                    self.kinematics.set_positions(q)
-                    kinematics_set = True
+                f = normal[idx]
                 J, R = self.kinematics.body_jacobian(body)
                 # sum_k f_k (J_v^T n_k + J_w^T (r_k x n_k)), with r x n rotated as a vector
                 n_sum = R @ (f @ n_B)
                 m_sum = R @ (f @ r_cross_n_B)
                 a += J[3:].T @ n_sum + J[:3].T @ m_sum
-                total += s
-                top = max(top, float(f.max()))
-            if total <= 0.0:
-                continue
+                total += float(f.sum())
+                top = max(top, t)
             a = a[4 * i:4 * i + 4] / total
-            compliance = float(np.sum(a * a / self.kp[4 * i:4 * i + 4]))
+            compliance = float((a * a / self.kp[4 * i:4 * i + 4]).sum())
             k_servo[i] = 1.0 / compliance if compliance > 0 else np.inf
             k_eff[i] = 1.0 / (1.0 / contact_stiffness + compliance)
             gain[i] = k_eff[i] * a

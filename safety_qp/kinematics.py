@@ -37,7 +37,7 @@ class HandKinematics:
         self._frames: Dict[str, object] = {}
         self._origin = np.zeros(3)
         self._q_plant = np.zeros(self._plant.num_positions())
-        self._q = None
+        self._q = None  # the bytes of the q last set
 
     def _frame(self, body: str):
         frame = self._frames.get(body)
@@ -47,12 +47,14 @@ class HandKinematics:
         return frame
 
     def set_positions(self, q: np.ndarray) -> None:
+        """The joint angles ``q`` (16, rad); the same bytes as the last call keep the poses computed."""
         q = np.asarray(q, dtype=float)
-        if self._q is not None and np.array_equal(q, self._q):
+        key = q.tobytes()
+        if key == self._q:
             return
         self._q_plant[self.indexing.q_index] = q
         self._plant.SetPositions(self._context, self._q_plant)
-        self._q = q.copy()
+        self._q = key
 
     def body_jacobian(self, body: str) -> Tuple[np.ndarray, np.ndarray]:
         """``(J, R_WB)``: 6 x 16 spatial Jacobian ``[J_w; J_v]`` of body's origin and its rotation."""
