@@ -22,6 +22,7 @@ about y, so the fingers point along +x and the pads face down (-z).
 """
 
 
+import math
 from dataclasses import dataclass, field
 from typing import List, Optional
 
@@ -80,7 +81,11 @@ def hand_root_pose(hand_height: float) -> RigidTransform:
 
 class CommandSanitizer(LeafSystem):
     """Joint targets -> PD desired state: clamp to limits, replace non-finite entries by the
-    last valid value (initially ``q_hold``), zero desired velocity."""
+    last valid value (initially ``q_hold``), zero desired velocity.
+
+    The sanitised command is computed once per change of the command or the last valid value:
+    ``position_commanded`` depends on those two alone, and the desired state and the periodic
+    update read it from that port's cache."""
 
     def __init__(self, lower, upper, actuator_order, q_hold, period: float):
         super().__init__()
@@ -90,20 +95,25 @@ class CommandSanitizer(LeafSystem):
         self._last = self.DeclareDiscreteState(np.clip(np.asarray(q_hold, float), self._lower, self._upper))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._remember)
         self.DeclareVectorOutputPort("desired_state", 32, self._desired)
-        self.DeclareVectorOutputPort("position_commanded", NUM_JOINTS, self._commanded)
+        self._commanded_port = self.DeclareVectorOutputPort(
+            "position_commanded", NUM_JOINTS, self._commanded,
+            prerequisites_of_calc={self.input_port_ticket(self._command.get_index()),
+                                   self.discrete_state_ticket(self._last)})
 
     def sanitized(self, context) -> np.ndarray:
-        last = context.get_discrete_state(self._last).value()
         if not self._command.HasValue(context):
-            return last.copy()
+            return context.get_discrete_state(self._last).value().copy()
         raw = self._command.Eval(context)
+        if math.isfinite(raw.sum()):  # one finite sum vouches for every entry: nothing to replace
+            return np.clip(raw, self._lower, self._upper)
+        last = context.get_discrete_state(self._last).value()
         return np.where(np.isfinite(raw), np.clip(raw, self._lower, self._upper), last)
 
     def _remember(self, context, state):
-        state.get_mutable_vector(self._last).SetFromVector(self.sanitized(context))
+        state.get_mutable_vector(self._last).SetFromVector(self._commanded_port.Eval(context))
 
     def _desired(self, context, output):
-        q = self.sanitized(context)
+        q = self._commanded_port.Eval(context)
         x = np.zeros(32)
         x[self._order] = q
         output.SetFromVector(x)
@@ -127,10 +137,13 @@ class ObjectPenetration(LeafSystem):
     def _calc(self, context, output):
         query = self._query.Eval(context)
         depth = 0.0
+        obj, hand = self._object, self._hand  # disjoint: a pair counts when one side is in each
         for pair in query.ComputePointPairPenetration():
-            ids = {pair.id_A, pair.id_B}
-            if ids & self._object and ids & self._hand:
-                depth = max(depth, pair.depth)
+            d = pair.depth
+            if d > depth:  # only a deeper pair can raise the maximum: its geometries are checked
+                a, b = pair.id_A, pair.id_B
+                if (a in obj and b in hand) or (b in obj and a in hand):
+                    depth = d
         output.SetAtIndex(0, depth)
 
 

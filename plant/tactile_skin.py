@@ -26,6 +26,7 @@ force (positive when pushed into the skin), newtons.
 """
 
 
+import math
 from dataclasses import dataclass
 from typing import Dict, List, Tuple
 
@@ -66,15 +67,17 @@ def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: 
     if taxel_sq_norms is None:
         taxel_sq_norms = (taxel_positions * taxel_positions).sum(1)
     d2 = (points * points).sum(1)[:, None] + taxel_sq_norms[None, :] - 2.0 * points @ taxel_positions.T  # (M, K)
-    scale = -0.5 / np.square(np.asarray(sigma, dtype=float))
-    w = np.exp(d2 * (scale if scale.ndim == 0 else scale[:, None]))
-    far = d2 >= cutoff * cutoff
+    near = d2 >= cutoff * cutoff  # far: beyond the cutoff or on another body; the kernel only where near
     if point_body is not None:
-        far |= point_body[:, None] != taxel_body[None, :]
-    w[far] = 0.0
+        near |= point_body[:, None] != taxel_body[None, :]
+    np.logical_not(near, out=near)
+    scale = -0.5 / np.square(np.asarray(sigma, dtype=float))
+    w = np.zeros_like(d2)
+    np.multiply(d2, scale if scale.ndim == 0 else scale[:, None], out=w, where=near)
+    np.exp(w, out=w, where=near)
     total = w.sum(1)
     sensed = total > 0
-    w[sensed] /= total[sensed, None]
+    np.divide(w, total[:, None], out=w, where=sensed[:, None])
     return w.T @ forces, ~sensed
 
 
@@ -120,6 +123,7 @@ class TactileSkin(LeafSystem):
             self._taxel_slot[taxels] = self._body_slot[b]
         self._slot_taxels = [self._body_taxels[b] for b in self._body_order]
         self._sq_norms = (layout.positions * layout.positions).sum(1)
+        self._touched_cache: Dict[tuple, tuple] = {}
         self._body_of_geometry = {
             geometry: index for index in self._body_order
             for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(_BodyIndex(index)))}
@@ -175,8 +179,9 @@ class TactileSkin(LeafSystem):
         for i in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
-            body_A = body_of_geometry.get(surface.id_M())
-            body_B = body_of_geometry.get(surface.id_N())
+            id_M, id_N = surface.id_M(), surface.id_N()
+            body_A = body_of_geometry.get(id_M)
+            body_B = body_of_geometry.get(id_N)
             if body_A is None and body_B is None:  # e.g. object on the desk
                 continue
             f_A = np.asarray(info.F_Ac_W().translational())
@@ -184,7 +189,7 @@ class TactileSkin(LeafSystem):
             if area <= detail:  # one point, widened by the patch (module docstring)
                 where = np.asarray(surface.centroid()).reshape(1, 3)
                 share = f_A.reshape(1, 3)
-                width = np.array([np.sqrt(sigma * sigma + area / (4.0 * np.pi))])
+                width = np.array([math.sqrt(sigma * sigma + area / (4.0 * math.pi))])
             else:
                 where, weights = _face_centroids_and_weights(surface)
                 total = weights.sum()
@@ -192,10 +197,10 @@ class TactileSkin(LeafSystem):
                     continue
                 share = weights[:, None] * (f_A / total)
                 width = np.full(len(where), sigma)
-            for body, f, partner in ((body_A, share, surface.id_N()), (body_B, -share, surface.id_M())):
+            for body, sign, partner in ((body_A, 1.0, id_N), (body_B, -1.0, id_M)):
                 if body is not None:
                     points.append(where)
-                    forces.append(f)
+                    forces.append(share if sign > 0 else -share)
                     widths.append(width)
                     slots.append(slot_of[body])
                     external.append(partner not in hand_geometries)
@@ -215,27 +220,39 @@ class TactileSkin(LeafSystem):
         if not points:
             return readings, unsensed, unsensed_external
         points_W, forces_W, width = np.concatenate(points), np.concatenate(forces), np.concatenate(widths)
-        slot = np.repeat(slots, [len(p) for p in points])
-        present = sorted(set(slots))
+        counts = [len(p) for p in points]
+        slot = np.repeat(slots, counts)
+        present = tuple(sorted(set(slots)))
         R_BW = np.empty((len(present), 3, 3))
         p_WB = np.empty((len(present), 3))
         row = np.empty(len(self._body_order), dtype=int)
         for i, k in enumerate(present):
-            X = poses[self._body_order[k]]
-            R_BW[i], p_WB[i], row[k] = X.rotation().matrix().T, X.translation(), i
+            X = poses[self._body_order[k]].GetAsMatrix34()  # [R_WB | p_WB]
+            R_BW[i], p_WB[i], row[k] = X[:, :3].T, X[:, 3], i
         r = row[slot]
         points_B = np.matmul(R_BW[r], (points_W - p_WB[r])[:, :, None])[:, :, 0]
         forces_B = np.matmul(R_BW[r], forces_W[:, :, None])[:, :, 0]
-        taxels = np.concatenate([self._slot_taxels[k] for k in present])  # the touched bodies' taxels
-        taxel_forces, lost = spread_over_taxels(points_B, forces_B, self._layout.positions[taxels], width,
-                                                self._config.cutoff, slot, self._taxel_slot[taxels],
-                                                self._sq_norms[taxels])
-        readings[taxels] = to_taxel_frames(taxel_forces, self._frames[taxels])
+        taxels, positions, taxel_slot, sq_norms, frames = self._touched(present)
+        taxel_forces, lost = spread_over_taxels(points_B, forces_B, positions, width, self._config.cutoff, slot,
+                                                taxel_slot, sq_norms)
+        readings[taxels] = to_taxel_frames(taxel_forces, frames)
         if lost.any():
             np.add.at(unsensed, slot[lost], forces_W[lost])
-            outside = lost & np.repeat(np.asarray(external, dtype=bool), [len(p) for p in points])
+            outside = lost & np.repeat(np.asarray(external, dtype=bool), counts)
             np.add.at(unsensed_external, slot[outside], forces_W[outside])
         return readings, unsensed, unsensed_external
+
+    def _touched(self, present: tuple):
+        """The taxels of the touched bodies (slots ``present``, in order) and their positions,
+        body slots, squared norms and frames; made once per set of bodies (a few dozen sets)."""
+        hit = self._touched_cache.get(present)
+        if hit is None:
+            taxels = np.concatenate([self._slot_taxels[k] for k in present])
+            hit = (taxels, self._layout.positions[taxels], self._taxel_slot[taxels], self._sq_norms[taxels],
+                   self._frames[taxels])
+            if len(self._touched_cache) < 256:
+                self._touched_cache[present] = hit
+        return hit
 
     def _update(self, context, discrete_state):
         readings, unsensed, unsensed_external = self.compute(self._contacts.Eval(context), self._poses.Eval(context))

@@ -42,6 +42,10 @@ def test_commands_stay_within_joint_limits_and_nan_holds(station):
     assert applied[6] == pytest.approx(0.0)  # inf is not a target either: held
     q = d.GetOutputPort("hand.state").Eval(context)[:16]
     assert np.all(q >= lo - 0.02) and np.all(q <= hi + 0.02)
+    # finite targets whose sum overflows are clamped, not held
+    command = np.full(16, 1.7e308)
+    d.GetInputPort("hand.position_command").FixValue(context, command)
+    np.testing.assert_allclose(d.GetOutputPort("hand.position_commanded").Eval(context), hi)
 
 
 def test_catalog_has_the_papers_objects_with_labels_in_order():
