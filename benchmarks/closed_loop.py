@@ -19,8 +19,8 @@ object runs in a fresh process pinned to one core, and the benchmark prints JSON
   output) and the rest (the physics, Drake's framework, the log sinks).
 
 Run: ``python benchmarks/closed_loop.py [--objects potato_chip_cylinder,sponge] [--duration 8]
-[--core 1] [--checkpoint FILE] [--controllers scripted,policy,hybrid]``. Goals (issue 17): hybrid >= 3x real time on one core, the
-policy + filter tick p99 <= 1 ms.
+[--core 1] [--checkpoint FILE] [--controllers scripted,policy,hybrid]``. Goals (issue 17): hybrid
+>= 3x real time on one core, the policy + filter tick p99 <= 1 ms.
 """
 
 import argparse
@@ -79,7 +79,7 @@ def _episode(task) -> dict:
     _timed(PolicySystem, times, "policy")
     _timed(SafetyFilter, times, "filter")
     _timed(TactileSkin, times, "skin")
-    for cls, names in ((CommandSanitizer, ("_remember", "_desired", "_commanded")), (ObjectPenetration, ("_calc",))):
+    for cls, names in ((CommandSanitizer, ("_remember", "_commanded")), (ObjectPenetration, ("_calc",))):
         for name in names:
             _accumulated(cls, name, station_cpu, "station_python")
     scenario = load_scenario(check=False)

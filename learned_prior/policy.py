@@ -56,6 +56,7 @@ from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
 from learned_prior.registry import load_plugins
 
 NJ = 16
+_sum = np.add.reduce  # ndarray.sum's ufunc without its Python-level wrapper (the tick's path)
 STATUS_HELD, STATUS_HOLDS, STATUS_UPDATES = 0, 1, 2
 STATUS_SIZE = 3
 
@@ -142,11 +143,11 @@ class PolicySystem(LeafSystem):
         q, tactile, labels = self._inputs(context)
         proposal, held = last, True
         # one finite sum vouches for every input (a NaN or inf makes it NaN or inf; an overflow is rechecked)
-        if math.isfinite(float(q.sum()) + float(tactile.sum()) + float(labels.sum())) \
+        if math.isfinite(float(_sum(q)) + float(_sum(tactile)) + float(_sum(labels))) \
                 or all(np.isfinite(x).all() for x in (q, tactile, labels)):
             pred = self.predict(q, tactile, labels)
             status[STATUS_UPDATES] += 1
-            if math.isfinite(pred.sum()) or np.isfinite(pred).all():
+            if math.isfinite(_sum(pred)) or np.isfinite(pred).all():
                 proposal, held = last + self.blend * (pred - last), False
         status[STATUS_HELD] = float(held)
         status[STATUS_HOLDS] += float(held)

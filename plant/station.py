@@ -80,21 +80,21 @@ def hand_root_pose(hand_height: float) -> RigidTransform:
 
 
 class CommandSanitizer(LeafSystem):
-    """Joint targets -> PD desired state: clamp to limits, replace non-finite entries by the
-    last valid value (initially ``q_hold``), zero desired velocity.
+    """Joint targets -> the targets applied: clamp to limits, replace non-finite entries by the
+    last valid value (initially ``q_hold``), output ``position_commanded`` (16, joint order).
 
-    The sanitised command is computed once per change of the command or the last valid value:
-    ``position_commanded`` depends on those two alone, and the desired state and the periodic
-    update read it from that port's cache."""
+    The station turns that into the PD desired state (``actuator_order``, zero desired velocity)
+    with :func:`desired_state_map`, a matrix gain: no Python runs for it at each plant step.
+    ``position_commanded`` depends on the command and the last valid value alone, so it is
+    computed once per change of either and the periodic update reads it from that port's cache."""
 
     def __init__(self, lower, upper, actuator_order, q_hold, period: float):
         super().__init__()
         self._lower, self._upper = np.asarray(lower), np.asarray(upper)
-        self._order = np.asarray(actuator_order)
+        self.actuator_order = np.asarray(actuator_order)
         self._command = self.DeclareVectorInputPort("position_command", NUM_JOINTS)
         self._last = self.DeclareDiscreteState(np.clip(np.asarray(q_hold, float), self._lower, self._upper))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._remember)
-        self.DeclareVectorOutputPort("desired_state", 32, self._desired)
         self._commanded_port = self.DeclareVectorOutputPort(
             "position_commanded", NUM_JOINTS, self._commanded,
             prerequisites_of_calc={self.input_port_ticket(self._command.get_index()),
@@ -104,19 +104,13 @@ class CommandSanitizer(LeafSystem):
         if not self._command.HasValue(context):
             return context.get_discrete_state(self._last).value().copy()
         raw = self._command.Eval(context)
-        if math.isfinite(raw.sum()):  # one finite sum vouches for every entry: nothing to replace
-            return np.clip(raw, self._lower, self._upper)
+        if math.isfinite(np.add.reduce(raw)):  # one finite sum vouches for every entry: nothing to replace
+            return np.minimum(np.maximum(raw, self._lower), self._upper)  # np.clip's numbers
         last = context.get_discrete_state(self._last).value()
         return np.where(np.isfinite(raw), np.clip(raw, self._lower, self._upper), last)
 
     def _remember(self, context, state):
         state.get_mutable_vector(self._last).SetFromVector(self._commanded_port.Eval(context))
-
-    def _desired(self, context, output):
-        q = self._commanded_port.Eval(context)
-        x = np.zeros(32)
-        x[self._order] = q
-        output.SetFromVector(x)
 
     def _commanded(self, context, output):
         output.SetFromVector(self.sanitized(context))
@@ -203,6 +197,12 @@ def _permutation(indices: np.ndarray, size: int) -> np.ndarray:
     return P
 
 
+def desired_state_map(actuator_order: np.ndarray, size: int = 2 * NUM_JOINTS) -> MatrixGain:
+    """The joint targets (16, joint order) -> the PD desired state (``size``): target k at
+    ``actuator_order[k]``, desired velocities 0 (a 0/1 matrix: each entry is its target exactly)."""
+    return MatrixGain(_permutation(np.asarray(actuator_order), size).T)
+
+
 def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec: ObjectSpec | None = None):
     """Add the station's systems to ``builder`` (ports not exported). Returns a SimStation
     whose ``diagram`` is None; :func:`build_sim_station` wraps it into its own Diagram."""
@@ -225,7 +225,9 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
     sanitizer = builder.AddNamedSystem(
         "command_sanitizer",
         CommandSanitizer(indexing.lower, indexing.upper, indexing.actuator_order, q0, config.time_step))
-    builder.Connect(sanitizer.GetOutputPort("desired_state"), plant.get_desired_state_input_port(hand))
+    desired = builder.AddNamedSystem("desired_state", desired_state_map(indexing.actuator_order))
+    builder.Connect(sanitizer.GetOutputPort("position_commanded"), desired.get_input_port())
+    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(hand))
     station = SimStation(None, plant, scene_graph, hand, object_model, object_body, spec, layout,
                          indexing, config)
     x_index = np.concatenate([indexing.q_index, plant.num_positions(hand) + indexing.v_index

@@ -66,7 +66,8 @@ def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: 
     """
     if taxel_sq_norms is None:
         taxel_sq_norms = (taxel_positions * taxel_positions).sum(1)
-    d2 = (points * points).sum(1)[:, None] + taxel_sq_norms[None, :] - 2.0 * points @ taxel_positions.T  # (M, K)
+    p2 = np.add.reduce(points * points, axis=1)  # |p|^2: ndarray.sum's ufunc without its Python wrapper
+    d2 = p2[:, None] + taxel_sq_norms[None, :] - 2.0 * points @ taxel_positions.T  # (M, K)
     near = d2 >= cutoff * cutoff  # far: beyond the cutoff or on another body; the kernel only where near
     if point_body is not None:
         near |= point_body[:, None] != taxel_body[None, :]
@@ -75,7 +76,7 @@ def spread_over_taxels(points: np.ndarray, forces: np.ndarray, taxel_positions: 
     w = np.zeros_like(d2)
     np.multiply(d2, scale if scale.ndim == 0 else scale[:, None], out=w, where=near)
     np.exp(w, out=w, where=near)
-    total = w.sum(1)
+    total = np.add.reduce(w, axis=1)
     sensed = total > 0
     np.divide(w, total[:, None], out=w, where=sensed[:, None])
     return w.T @ forces, ~sensed
@@ -192,11 +193,12 @@ class TactileSkin(LeafSystem):
                 width = np.array([math.sqrt(sigma * sigma + area / (4.0 * math.pi))])
             else:
                 where, weights = _face_centroids_and_weights(surface)
-                total = weights.sum()
+                total = np.add.reduce(weights)
                 if total <= 0:
                     continue
                 share = weights[:, None] * (f_A / total)
-                width = np.full(len(where), sigma)
+                width = np.empty(len(where))
+                width.fill(sigma)
             for body, sign, partner in ((body_A, 1.0, id_N), (body_B, -1.0, id_M)):
                 if body is not None:
                     points.append(where)
@@ -221,7 +223,7 @@ class TactileSkin(LeafSystem):
             return readings, unsensed, unsensed_external
         points_W, forces_W, width = np.concatenate(points), np.concatenate(forces), np.concatenate(widths)
         counts = [len(p) for p in points]
-        slot = np.repeat(slots, counts)
+        slot = np.array(slots).repeat(counts)
         present = tuple(sorted(set(slots)))
         R_BW = np.empty((len(present), 3, 3))
         p_WB = np.empty((len(present), 3))
@@ -236,9 +238,9 @@ class TactileSkin(LeafSystem):
         taxel_forces, lost = spread_over_taxels(points_B, forces_B, positions, width, self._config.cutoff, slot,
                                                 taxel_slot, sq_norms)
         readings[taxels] = to_taxel_frames(taxel_forces, frames)
-        if lost.any():
+        if np.logical_or.reduce(lost):
             np.add.at(unsensed, slot[lost], forces_W[lost])
-            outside = lost & np.repeat(np.asarray(external, dtype=bool), counts)
+            outside = lost & np.array(external, dtype=bool).repeat(counts)
             np.add.at(unsensed_external, slot[outside], forces_W[outside])
         return readings, unsensed, unsensed_external
 

@@ -87,12 +87,19 @@ def empty_memory() -> np.ndarray:
     return memory
 
 
+_sum, _all, _any = np.add.reduce, np.logical_and.reduce, np.logical_or.reduce
+
+
 def _all_finite(*arrays: np.ndarray) -> bool:
     """Every entry of every array finite. One finite sum vouches for all of them (a NaN or inf
-    anywhere makes it NaN or inf); a sum that overflows is checked entry by entry."""
-    if math.isfinite(sum(float(a.sum()) for a in arrays)):
+    anywhere makes it NaN or inf); a sum that overflows is checked entry by entry. (The ufuncs
+    are called directly on the tick's path, here and below: numpy's Python-level wrappers
+    (``np.clip``, ``np.any``, ``ndarray.sum``) cost several times the work on a 16-vector, the
+    more so with the caches cold from the physics step in between.)"""
+    if math.isfinite(sum(float(_sum(a)) for a in arrays)):
         return True
-    return all(bool(np.isfinite(a).all()) for a in arrays)
+    return all(bool(_all(np.isfinite(a))) for a in arrays)
+
 
 
 class SafetyCore:
@@ -132,6 +139,7 @@ class SafetyCore:
         self.free_finger_ramp = self.free_finger_engage if c.free_finger_ramp is None else float(c.free_finger_ramp)
         self.contact_finger_step = min(float(c.contact_finger_speed) * self.control_period, qp_settings.rate_limit)
         self._rates_for = None  # the contact pattern the QP's joint rates were set for
+        self._free_joints = {}  # (contact pattern, remembered fingers) -> (16,) joints step 5b slows
         self._rows = {}
 
     def row_for(self, labels: np.ndarray):
@@ -161,11 +169,14 @@ class SafetyCore:
         kp = self.force_model.kp
         lag = np.zeros(4)
         gain, k_eff, force = forces.gain, forces.k_eff, forces.force
+        error = None  # q_cmd - q, once a finger touches
         for i, touching in enumerate(forces.in_contact.tolist()):
             if touching:
+                if error is None:
+                    error = np.subtract(last, q)
                 j = slice(4 * i, 4 * i + 4)
                 a = gain[i] / k_eff[i]
-                lag[i] = gain[i] @ ((last[j] - q[j]) - a * force[i] / kp[j])
+                lag[i] = gain[i] @ (error[j] - a * force[i] / kp[j])
         return np.maximum(lag, 0.0)
 
     def remember(self, memory: np.ndarray, forces: ForceLinearisation, hold: np.ndarray, last: np.ndarray,
@@ -186,7 +197,7 @@ class SafetyCore:
                 new[i, 0], new[i, 1], new[i, 2:6], new[i, 6:10] = 0.0, hold[i], forces.gain[i], last[j]
                 continue
             age = new[i, 0] + self.control_period
-            if not (age <= window + 1e-9 and np.isfinite(new[i, 1:]).all()):
+            if not (age <= window + 1e-9 and _all(np.isfinite(new[i, 1:]))):
                 new[i, 0] = np.inf
                 continue
             new[i, 0] = age
@@ -211,16 +222,19 @@ class SafetyCore:
         feasible: :math:`c_i \le U'_i`; a force over its limit still has to fall (the QP's
         relaxation raises a bound only to what the joints can reach)."""
         frac = self.control_period / self.force_rise_time
-        finger = np.minimum(finger_max, hold + finger_max * frac)
-        total = min(float(total_max), float(palm + hold.sum() + total_max * frac))
-        return finger, total
+        hold = np.asarray(hold, dtype=float).tolist()
+        finger = [min(u, c + u * frac) for u, c in zip(np.asarray(finger_max, dtype=float).tolist(), hold)]
+        held = 0.0
+        for c in hold:  # left to right, as numpy sums 4 numbers
+            held += c
+        return finger, min(float(total_max), float(palm + held + total_max * frac))
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         """``q`` (16) within the joint limits, a NaN or inf entry taken as 0 first (a new array)."""
         q = np.asarray(q, dtype=float)
-        if not math.isfinite(q.sum()):  # one finite sum vouches for every entry
+        if not math.isfinite(_sum(q)):  # one finite sum vouches for every entry
             q = np.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)
-        return np.clip(q, self.lower, self.upper)
+        return np.minimum(np.maximum(q, self.lower), self.upper)  # np.clip's numbers
 
     def step(self, proposal, state, tactile, labels, last_command, memory: Optional[np.ndarray] = None) -> TickResult:
         """One tick. ``memory`` (4, ``MEMORY_WIDTH``) is the contact memory the last tick
@@ -237,31 +251,38 @@ class SafetyCore:
             kept = None if memory is None else np.array(memory, dtype=float, copy=True)
             return TickResult(last, STATUS_NONFINITE, True, False, math.nan, row.total_max, index, memory=kept)
         forces = self.force_model.linearise(q, tactile, row.contact_stiffness)
-        with np.errstate(divide="ignore"):
-            taxel_bound = np.where(forces.in_contact, self.limits.taxel_max / forces.share, np.inf)
-        grip = row.min_grip if (row.min_grip > 0 and forces.total >= self.min_grip_engage * row.min_grip) else 0.0
-        hold = forces.force + self.servo_lag_force(forces, q, last) if self.servo_lag else forces.force
+        # the 4 fingers' numbers as Python floats from here (numpy's per-call cost is most of a
+        # 4-vector operation's): the same IEEE operations, so the same numbers
+        contact, force, measured = forces.in_contact.tolist(), forces.force.tolist(), forces.total
+        grip = row.min_grip if (row.min_grip > 0 and measured >= self.min_grip_engage * row.min_grip) else 0.0
+        if self.servo_lag:
+            hold = [f + lag for f, lag in zip(force, self.servo_lag_force(forces, q, last).tolist())]
+        else:
+            hold = force
         remembered, new_memory = [], None
         window = self.contact_memory if row.contact_memory is None else row.contact_memory
         if memory is not None and window > 0:  # off: no per-tick work, nothing stored
             new_memory, remembered = self.remember(memory, forces, hold, last, window)
-        finger_max = np.minimum(row.finger_max, taxel_bound)
+        # step 4: the taxel limit over the largest share (> 0) where the skin reads the finger
+        taxel_max, row_max = self.limits.taxel_max, float(row.finger_max)
+        finger_max = [min(row_max, taxel_max / share) if touching else row_max
+                      for touching, share in zip(contact, forces.share.tolist())]
         finger_bound, total_bound = finger_max, row.total_max
         if self.force_rise_time > 0:
             finger_bound, total_bound = self.rise_bounds(finger_bound, total_bound, hold, forces.palm)
         bounds = ForceBounds(gain=forces.gain, hold=hold, palm=forces.palm, finger_max=finger_bound,
                              total_max=total_bound, min_grip=grip)
-        self._set_joint_rates(forces.in_contact)
+        self._set_joint_rates(contact)
         result = self.qp.solve(proposal, last, bounds)
         command, total, clamped = result.command, result.total_force, result.clamped
         if remembered and result.ok:
             command, total, scaled = self._scale_remembered(command, last, remembered, finger_max,
                                                             row.total_max, total)
             clamped = clamped or scaled
-        free_step = self.free_finger_step_at(forces.total, row)
+        free_step = self.free_finger_step_at(measured, row)
         if result.ok and free_step < self.qp.settings.rate_limit:
             skip = {i for i, _, _ in remembered}
-            command, slowed = self._slow_free_fingers(command, last, forces.in_contact, skip, free_step)
+            command, slowed = self._slow_free_fingers(command, last, contact, skip, free_step)
             clamped = clamped or slowed
         return TickResult(command, result.status, not result.ok, clamped, total, row.total_max, index, result,
                           forces, new_memory, len(remembered))
@@ -269,11 +290,11 @@ class SafetyCore:
     def _set_joint_rates(self, in_contact: np.ndarray) -> None:
         """Step 4d: the joints of a finger the skin reads move at most ``contact_finger_speed``,
         the others at ``max_joint_speed`` (set on the QP only when the contact pattern changes)."""
-        key = tuple(np.asarray(in_contact, dtype=bool).tolist())
+        key = tuple(bool(k) for k in in_contact) if not isinstance(in_contact, list) else tuple(in_contact)
         if key == self._rates_for:
             return
         rates = np.full(NJ, self.qp.settings.rate_limit)
-        for i in np.flatnonzero(in_contact):
+        for i in np.flatnonzero(key):
             rates[4 * i:4 * i + 4] = self.contact_finger_step
         self.qp.set_joint_rates(rates)
         self._rates_for = key
@@ -304,10 +325,13 @@ class SafetyCore:
         inside the joint limits, and its force rows are zero, so every bound still holds). Such a
         finger may be pressing where the skin cannot see (the thumb's unskinned link side) or
         about to touch."""
-        free = np.repeat([not (touching or i in skip) for i, touching in enumerate(np.asarray(in_contact).tolist())], 4)
+        key = (tuple(np.asarray(in_contact, dtype=bool).tolist()), frozenset(skip))
+        free = self._free_joints.get(key)
+        if free is None:  # the joints of the fingers neither touching nor remembered (16 patterns)
+            free = self._free_joints[key] = np.repeat([not (k[1] or k[0] in skip) for k in enumerate(key[0])], 4)
         delta = command - last
-        step = np.clip(delta, -r, r)
-        slowed = bool(np.any((step != delta) & free))
+        step = np.minimum(np.maximum(delta, -r), r)  # np.clip's numbers
+        slowed = bool(_any((step != delta) & free))
         return np.where(free, last + step, command), slowed
 
     def _scale_remembered(self, command, last, remembered, finger_max, total_max, total):

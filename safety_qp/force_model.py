@@ -82,7 +82,7 @@ class ForceLinearisation:
 
     @property
     def total(self) -> float:
-        return float(self.force.sum() + self.palm)
+        return float(_sum(self.force) + self.palm)
 
     def predict(self, q_cmd: np.ndarray, q_base: np.ndarray) -> np.ndarray:
         """Predicted per-finger normal forces (clipped at 0) for command ``q_cmd``."""
@@ -91,6 +91,10 @@ class ForceLinearisation:
 
     def predict_total(self, q_cmd: np.ndarray, q_base: np.ndarray) -> float:
         return float(self.predict(q_cmd, q_base).sum() + self.palm)
+
+
+_ONES, _INFS = np.ones(4), np.full(4, np.inf)
+_sum = np.add.reduce  # ndarray.sum's ufunc, without its Python-level wrapper (the tick's path)
 
 
 class ForceModel:
@@ -140,9 +144,9 @@ class ForceModel:
         normal = np.where(normal > self.taxel_threshold, normal, 0.0)
         force = np.zeros(4)
         gain = np.zeros((4, 4))
-        share = np.ones(4)
+        share = _ONES.copy()
         peak = np.zeros(4)
-        k_servo = np.full(4, np.inf)
+        k_servo = _INFS.copy()
         k_eff = np.zeros(4)
         in_contact = np.zeros(4, dtype=bool)
         if len(self._group_starts):
@@ -171,10 +175,10 @@ class ForceModel:
                 n_sum = R @ (f @ n_B)
                 m_sum = R @ (f @ r_cross_n_B)
                 a += J[3:].T @ n_sum + J[:3].T @ m_sum
-                total += float(f.sum())
+                total += float(_sum(f))
                 top = max(top, t)
             a = a[4 * i:4 * i + 4] / total
-            compliance = float((a * a / self.kp[4 * i:4 * i + 4]).sum())
+            compliance = float(_sum(a * a / self.kp[4 * i:4 * i + 4]))
             k_servo[i] = 1.0 / compliance if compliance > 0 else np.inf
             k_eff[i] = 1.0 / (1.0 / contact_stiffness + compliance)
             gain[i] = k_eff[i] * a
@@ -182,5 +186,5 @@ class ForceModel:
             share[i] = top / total
             peak[i] = top
             in_contact[i] = True
-        palm = float(normal[self._palm].sum())
+        palm = float(_sum(normal[self._palm]))
         return ForceLinearisation(force, palm, gain, share, peak, k_servo, k_eff, in_contact)

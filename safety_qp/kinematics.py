@@ -38,6 +38,11 @@ class HandKinematics:
         self._origin = np.zeros(3)
         self._q_plant = np.zeros(self._plant.num_positions())
         self._q = None  # the bytes of the q last set
+        # the plant's own order is the joint order (the hand alone): no reordering per call
+        n = len(self.indexing.q_index)
+        self._in_order = (self._plant.num_positions() == n == self._plant.num_velocities()
+                          and np.array_equal(self.indexing.q_index, np.arange(n))
+                          and np.array_equal(self.indexing.v_index, np.arange(n)))
 
     def _frame(self, body: str):
         frame = self._frames.get(body)
@@ -52,8 +57,11 @@ class HandKinematics:
         key = q.tobytes()
         if key == self._q:
             return
-        self._q_plant[self.indexing.q_index] = q
-        self._plant.SetPositions(self._context, self._q_plant)
+        if self._in_order:
+            self._plant.SetPositions(self._context, q)
+        else:
+            self._q_plant[self.indexing.q_index] = q
+            self._plant.SetPositions(self._context, self._q_plant)
         self._q = key
 
     def body_jacobian(self, body: str) -> Tuple[np.ndarray, np.ndarray]:
@@ -62,7 +70,7 @@ class HandKinematics:
         J = self._plant.CalcJacobianSpatialVelocity(
             self._context, self._wrt, frame, self._origin, self._world, self._world)
         R = frame.CalcRotationMatrixInWorld(self._context).matrix()
-        return J[:, self.indexing.v_index], R
+        return (J if self._in_order else J[:, self.indexing.v_index]), R
 
     def points_in_root(self, body: str, p_BP: np.ndarray) -> np.ndarray:
         """Positions (k, 3) in the root frame of points ``p_BP`` (k, 3) fixed in ``body``."""

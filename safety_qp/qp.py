@@ -346,8 +346,7 @@ class SafetyQp(StagedOsqp):
         proposal = np.asarray(proposal, dtype=float)
         q_prev = np.asarray(q_prev, dtype=float)
         gain = np.asarray(force.gain, dtype=float)
-        hold = np.asarray(force.hold, dtype=float).tolist()
-        finger_max = np.asarray(force.finger_max, dtype=float).tolist()
+        hold, finger_max = _floats(force.hold), _floats(force.finger_max)
         palm, min_grip, total_max = float(force.palm), float(force.min_grip), float(force.total_max)
         a0, a1, a2, a3 = [sum(row) for row in np.abs(gain).tolist()]  # per finger |g_i|_1; 0: no contact
         check = float(proposal.dot(q_prev)) + sum(hold) + (a0 + a1 + a2 + a3) + palm + min_grip
@@ -502,6 +501,12 @@ def _check_settings(s: QpSettings) -> None:
         raise ValueError("expected slack_scale > 0")
     if s.min_grip_soft and not s.grip_margin >= s.force_margin:
         raise ValueError("expected grip_margin >= force_margin (the grip row shares the total's row)")
+
+
+def _floats(values) -> list:
+    """``values`` (4) as a list of numbers: a list as it is (the filter passes Python floats), an
+    array as its ``tolist``."""
+    return values if type(values) is list else np.asarray(values, dtype=float).tolist()
 
 
 def _finite(proposal, q_prev, gain, force) -> bool:
