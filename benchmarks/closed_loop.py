@@ -79,9 +79,10 @@ def _episode(task) -> dict:
     _timed(PolicySystem, times, "policy")
     _timed(SafetyFilter, times, "filter")
     _timed(TactileSkin, times, "skin")
-    for cls, names in ((CommandSanitizer, ("_remember", "_commanded")), (ObjectPenetration, ("_calc",))):
-        for name in names:
-            _accumulated(cls, name, station_cpu, "station_python")
+    for cls, names in ((CommandSanitizer, ("_remember", "_desired", "_commanded")), (ObjectPenetration, ("_calc",))):
+        for name in names:  # _desired: a sanitiser that computes the PD desired state in Python
+            if hasattr(cls, name):
+                _accumulated(cls, name, station_cpu, "station_python")
     scenario = load_scenario(check=False)
     scenario.station.object = obj
     scenario.duration = duration
