@@ -133,7 +133,7 @@ class NumpyPlan:
         return x + joints if self.residual else x.copy()
 
     def _propagate(self, h: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """:math:`\hat A h` for h (N, C) float32: into ``out`` (N, C) by the compiled kernel
+        r""":math:`\hat A h` for h (N, C) float32: into ``out`` (N, C) by the compiled kernel
         (zeroed, then accumulated, as scipy's product does), else a new array."""
         if self._csr is None or h.dtype != np.float32:
             return self.adjacency @ h

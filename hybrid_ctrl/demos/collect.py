@@ -70,7 +70,7 @@ class CollectConfig:
     workers: int = 1  # local processes, when no backend is given
     backend: Optional[Backend] = None  # where the slots run (default: ``workers`` local processes)
     scenario: Optional[str] = None
-    controller: Optional[str] = None  # replaces the scenario's controller (None: keep it)
+    controller: Optional[str] = "scripted"  # replaces the scenario's controller (None: keep it)
     catalog: Optional[str] = None
     seed: int = 0
     duration: float = 17.0

@@ -128,7 +128,7 @@ def _collect_round(cfg: DaggerConfig, r: int) -> Path:
         write_text_atomic(scenario_file, yaml_dump_typed(round_scenario(cfg, r, catalog)))
     data = here / "data.h5"
     collect(CollectConfig(out=data, objects="all", trials=cfg.demo_trials if r == 0 else 1, workers=cfg.workers,
-                          backend=cfg.backend, scenario=str(scenario_file),
+                          backend=cfg.backend, scenario=str(scenario_file), controller=None,  # the round's own
                           catalog=str(catalog), seed=cfg.seed + r, duration=cfg.duration,
                           max_attempts=3 if r == 0 else 1, keep_failed=r > 0, progress=cfg.progress))
     return data

@@ -41,8 +41,9 @@ def test_the_system_adds_the_sample_of_each_period():
 def test_a_disturbed_episode_records_the_undisturbed_command():
     from hybrid_ctrl.episode import run_episode
     from hybrid_ctrl.scenario import load_scenario
+    from sims import scenario_path
 
-    s = load_scenario()
+    s = load_scenario(scenario_path("scripted"))  # the demonstrator alone
     s.recording = False
     s.duration = 0.6
     s.scripted.command_noise = 0.05

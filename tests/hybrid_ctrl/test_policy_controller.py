@@ -66,7 +66,7 @@ def test_a_corrupt_checkpoint_is_a_clear_error(tmp_path, capsys):
 
 
 def test_checkpoint_without_the_policy_controller_is_refused(tmp_path, checkpoint, capsys):
-    assert main(["simulate", "--checkpoint", str(checkpoint), "--duration", "0.1",
+    assert main(["simulate", "--controller", "scripted", "--checkpoint", str(checkpoint), "--duration", "0.1",
                  "--out", str(tmp_path / "run")]) == 2
     assert "--controller policy" in capsys.readouterr().err
 

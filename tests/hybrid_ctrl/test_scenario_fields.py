@@ -2,7 +2,7 @@
 name the file, key and value."""
 import pytest
 
-from hybrid_ctrl.scenario import load_scenario
+from hybrid_ctrl.scenario import Scenario, load_scenario
 from plant.config import ConfigError
 from sims import scenario_path
 
@@ -13,11 +13,17 @@ def _write(tmp_path, text):
     return path
 
 
-def test_defaults_keep_the_sim_without_the_filter():
+def test_the_shipped_default_runs_the_hybrid_in_sim():
     scenario = load_scenario()
-    assert scenario.station_type == "sim" and scenario.safety.enabled is False
+    assert scenario.station_type == "sim" and scenario.controller == "policy" and scenario.safety.enabled is True
+    assert scenario.policy.checkpoint == ""  # the shipped checkpoint
     assert scenario.safety.horizon == 1 and scenario.safety.limits == "" and scenario.safety.labels_override == []
     assert scenario.hardware.lcm_url == "memq://" and scenario.emulator.faults == []
+
+
+def test_the_dataclass_defaults_are_the_demonstrator_without_the_filter():
+    scenario = Scenario()
+    assert scenario.controller == "scripted" and scenario.safety.enabled is False
 
 
 def test_new_sections_load(tmp_path):

@@ -1,0 +1,20 @@
+# The privileged scripted demonstrator alone, without the safety filter (the defaults of
+# hybrid_ctrl/scenario.py): the baseline the hybrid is compared against, and what the shipped
+# checkpoint's plain demonstrations were collected with.
+#   hybrid-ctrl evaluate --scenario sims/scripted.yaml --controller scripted --objects train --trials 10 --seed 777 --workers 2
+station:
+  skin_layout: paper-384
+  object: potato_chip_cylinder
+  contact_model: hydroelastic_with_fallback
+  time_step: 0.005
+  hand_height: 0.13
+  object_position: [0.10, 0.0]
+  skin: {rate: 100.0}
+randomization: {enabled: true, position_range: 0.01, cylinder_yaw_range: 10.0, yaw_range: 30.0, seed: 0}
+controller: scripted
+safety: {enabled: false}
+control_period: 0.01
+duration: 8.0
+meshcat: false
+recording: true
+output_dir: runs/latest
