@@ -19,7 +19,7 @@ object runs in a fresh process pinned to one core, and the benchmark prints JSON
   output) and the rest (the physics, Drake's framework, the log sinks).
 
 Run: ``python benchmarks/closed_loop.py [--objects potato_chip_cylinder,sponge] [--duration 8]
-[--core 1] [--checkpoint FILE] [--controllers scripted,policy,hybrid]``. Goals (issue 17): hybrid
+[--core 1] [--checkpoint FILE] [--controllers scripted,policy,hybrid]``. Goals: hybrid
 >= 3x real time on one core, the policy + filter tick p99 <= 1 ms.
 """
 

@@ -28,6 +28,7 @@ from hybrid_ctrl.cli_args import integer, number
 from hybrid_ctrl.experiments.evaluate import evaluate
 from hybrid_ctrl.parallel import Backend, parallel_map, start_local_ray
 from hybrid_ctrl.scenario import load_scenario
+from sims import scenario_path
 
 WALL_CLOCK = ("real_time_factor",)
 
@@ -61,7 +62,7 @@ def parse_args():
 
 def main() -> None:
     args = parse_args()
-    scenario = load_scenario()
+    scenario = load_scenario(scenario_path("scripted"))  # the scripted controller
     scenario.duration = args.duration
     objects = args.objects.split(",")
     episodes = len(objects) * args.trials

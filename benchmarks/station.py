@@ -26,6 +26,7 @@ import time
 import plant.tactile_skin as tactile_skin
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.scenario import load_scenario
+from sims import scenario_path
 
 # contact model -> the time step its shipped scenario uses (sims/default.yaml, sims/point_contact.yaml)
 MODELS = {"hydroelastic_with_fallback": 0.005, "point": 0.002}
@@ -62,7 +63,7 @@ def main() -> None:
     parser.add_argument("--object", default="potato_chip_cylinder")
     parser.add_argument("--time-step", type=float, default=None, help="one time step for both models")
     args = parser.parse_args()
-    base = load_scenario()
+    base = load_scenario(scenario_path("scripted"))  # the demonstrator alone: the station's cost, not the controller's
     base.recording = False
     base.duration = args.duration or base.duration
     base.station.object = args.object

@@ -56,3 +56,18 @@ def test_evaluate_writes_per_trial_results_and_rates(tmp_path, capsys):
     assert row["peak_taxel_normal_force_max"] == max(taxels) and report["taxel_limit"] == 3.0
     assert row["trials_over_taxel_limit"] == sum(t > 3.0 for t in taxels)
     assert "taxel max (N)" in capsys.readouterr().out
+
+
+def test_demo_runs_the_hybrid_and_says_so(tmp_path, capsys):
+    """The shipped default: the shipped GCN prior behind the filter, a verdict naming both."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "demo: policy controller behind the safety filter, object potato_chip_cylinder" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["controller"] == "policy" and summary["safety_enabled"] is True
+    assert summary["policy_checkpoint"].endswith("gcn-compact.pt")
+    assert 0.0 <= summary["safety_clamped_fraction"] <= 1.0 and summary["safety_total_limit"] == 12.0
+    verdict = printed.strip().splitlines()[-1]
+    assert verdict.startswith("potato_chip_cylinder (light-hard-slippery), policy controller: ")
+    assert "against the class limit 12.0 N" in verdict and "% of ticks" in verdict
