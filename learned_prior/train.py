@@ -11,7 +11,9 @@ in ``TrainConfig.plugins`` (``--plugin``), imported first:
    70/30 split *by trial*);
 2. builds the model for that layout (``model_overrides`` replace config fields, e.g.
    ``{"conv": "GraphConv"}``) and calls its ``set_normalization`` with the *training* split
-   (the built-in models keep the statistics in buffers, hence in every checkpoint);
+   (the built-in models keep the statistics in buffers, hence in every checkpoint); with
+   ``init_from`` (``--init FILE``) the model is that checkpoint's instead, its weights and
+   normalisation as stored (fine-tuning: the inputs keep the scale the weights were trained on);
 3. trains with Adam (lr 1e-5, betas 0.9/0.999, eps 1e-8 as the paper), batch 100 (training
    and validation), shuffled by a seeded generator, on the MSE between the predicted and the
    recorded joint vector 10 steps ahead, both standardised per joint with the training
@@ -69,6 +71,7 @@ from learned_prior.checkpoint import (
     check_state,
     expected_state_shapes,
     layout_info,
+    load_checkpoint,
     make_checkpoint,
     read_checkpoint,
     state_shapes,
@@ -108,6 +111,9 @@ class TrainConfig:
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     model_overrides: Dict[str, object] = field(default_factory=dict)  # config fields, e.g. {"fc": (64,)}
     plugins: List[str] = field(default_factory=list)  # files or modules imported first (registering models)
+    # a checkpoint the run starts from (fine-tuning): its model, weights and input/target
+    # normalisation are kept (``model`` and ``model_overrides`` are then not read)
+    init_from: str = ""
 
     def settings(self) -> dict:
         d = dataclasses.asdict(self)
@@ -343,6 +349,17 @@ def _tensorboard(out: Path, enabled: bool):
     return SummaryWriter(str(out / "tensorboard"))
 
 
+def initial_model(cfg: TrainConfig, layout) -> torch.nn.Module:
+    """The model of ``cfg.init_from`` (weights and normalisation as stored) in training mode;
+    CheckpointError when it is another model than ``cfg.model``, another label use or another
+    skin layout than the data's."""
+    model, ckpt = load_checkpoint(cfg.init_from, layout, model_name=cfg.model)
+    if bool(ckpt["model"]["use_labels"]) != cfg.use_labels:
+        raise CheckpointError(f"{cfg.init_from}: use_labels {ckpt['model']['use_labels']} "
+                              f"(requested {cfg.use_labels})")
+    return model.train()
+
+
 def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=print) -> dict:
     """Train (or resume) per ``cfg``; ``split`` and ``layout`` replace reading ``cfg.data``.
 
@@ -350,6 +367,8 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     sizes; strict (no NaN or inf)."""
     check_settings(cfg)
     load_plugins(cfg.plugins)
+    if cfg.init_from:  # fine-tuning: the model is the checkpoint's
+        cfg = dataclasses.replace(cfg, model=read_checkpoint(cfg.init_from)["model"]["name"])
     registered(cfg.model)  # KeyError naming the registered models
     ddp = distributed.from_environment()
     device = distributed.device_for(resolve_device(cfg.device), ddp)
@@ -376,10 +395,13 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     np.random.seed(cfg.seed % 2**32)
     torch.manual_seed(cfg.seed)
     generator = torch.Generator().manual_seed(cfg.seed)
-    check_model_fits(cfg, layout, device)
-    model = build_model(cfg.model, layout, cfg.use_labels, **cfg.model_overrides)
     train_set, val_set = _Tensors(split.train, device), _Tensors(split.validation, device)
-    model.set_normalization(train_set.tactile.cpu(), train_set.joints.cpu(), train_set.target.cpu())
+    if cfg.init_from:
+        model = initial_model(cfg, layout)
+    else:
+        check_model_fits(cfg, layout, device)
+        model = build_model(cfg.model, layout, cfg.use_labels, **cfg.model_overrides)
+        model.set_normalization(train_set.tactile.cpu(), train_set.joints.cpu(), train_set.target.cpu())
     model.to(device)
     loss_of = _Loss(train_set.target)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)

@@ -29,6 +29,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--demo-noise", type=number(0.0, 0.5, low_open=False), default=0.02,
                    help="rad, DART noise of round 0's demonstrations")
     p.add_argument("--demo-trials", type=integer(1, 100), default=2, help="round 0: demonstrations per object")
+    p.add_argument("--init-policy", default="", metavar="CHECKPOINT",
+                   help="round 0's policy (no demonstrations); later rounds fine-tune it on the rollouts")
     p.add_argument("--residual", action="store_true", help="the model predicts the offset from the measured joints")
     p.add_argument("--duration", type=number(0.0, 60.0), default=9.0, help="seconds per episode")
     p.add_argument("--model", default="gcn-lite")
@@ -48,7 +50,8 @@ def run(args) -> int:
                        per_class=args.per_class, catalog_objects="" if args.catalog_objects == "none"
                        else args.catalog_objects, seed=args.seed, eval_seed=args.eval_seed,
                        eval_per_class=args.eval_per_class, demo_noise=args.demo_noise, duration=args.duration,
-                       demo_trials=args.demo_trials, residual=args.residual, model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
+                       demo_trials=args.demo_trials, residual=args.residual, init_policy=args.init_policy,
+                       model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
                        workers=args.workers or 1, backend=backend_from_args(args), progress=args.progress)
     summary = dagger(cfg)
     for row in summary["rounds"]:

@@ -42,6 +42,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--model", default="gcn-compact",
                    help="model-i | model-ii | model-iii | model-iv | gcn-compact (default) | a name a --plugin "
                         "registers")
+    p.add_argument("--init", default="", metavar="CHECKPOINT",
+                   help="fine-tune: start from this checkpoint's model, weights and normalisation (--model is its)")
     p.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="FILE_OR_MODULE",
                    help="a Python file or module imported first, registering models (repeatable)")
     p.add_argument("--conv", default=None,
@@ -115,7 +117,8 @@ def run(args) -> int:
                       batch=args.batch, use_labels=args.use_labels, seed=args.seed, resume=args.resume,
                       force=args.force, device=args.device, progress=args.progress, threads=args.threads,
                       preprocess=PreprocessConfig(seed=args.seed, target_source=args.target),
-                      model_overrides=_overrides(args), plugins=list(args.plugins))
+                      model_overrides=_overrides(args), plugins=list(args.plugins),
+                      init_from=args.init)
     try:
         if args.ddp > 1 and distributed.from_environment().world > 1:
             raise ValueError("--ddp: this process is already one of a torchrun group; leave --ddp out")

@@ -2,7 +2,8 @@
 
 Dataset aggregation (Ross, Gordon & Bagnell 2011) with the privileged demonstrator as the
 expert. Round 0 records scripted demonstrations (with DART noise on the command) and trains
-the first policy on them; round r >= 1 rolls the policy of round r - 1 out *behind the safety
+the first policy on them (or, with ``init_policy``, takes a trained checkpoint as round 0's
+policy, which every later round fine-tunes on the rollouts instead of training from scratch); round r >= 1 rolls the policy of round r - 1 out *behind the safety
 filter*, records the states it visits with the command the re-planning demonstrator
 (:mod:`hybrid_ctrl.expert`) gives for each of them as the label, pools every round's data and
 trains the next policy on all of it. Each round draws fresh objects per label class from the
@@ -61,6 +62,9 @@ class DaggerConfig:
     duration: float = 9.0  # s per episode
     model: str = "gcn-lite"
     residual: bool = False  # the model predicts the offset from the measured joints (learned_prior.models)
+    # a checkpoint that is round 0's policy instead of behaviour cloning (no demonstrations); each
+    # later round fine-tunes it (its weights and normalisation) on the rollouts of rounds 1..r
+    init_policy: str = ""
     epochs: int = 8
     lr: float = 1e-3
     batch: int = 100
@@ -78,6 +82,8 @@ def round_dir(cfg: DaggerConfig, r: int) -> Path:
 def check_config(cfg: DaggerConfig) -> None:
     if cfg.rounds < 0 or cfg.per_class < 1 or cfg.eval_per_class < 1 or cfg.epochs < 1 or cfg.workers < 1:
         raise ConfigError("dagger", "rounds/per_class/eval_per_class/epochs/workers", "expected positive counts")
+    if cfg.init_policy and not Path(cfg.init_policy).is_file():
+        raise ConfigError("dagger", "init_policy", f"no checkpoint at {cfg.init_policy!r}")
     if cfg.seed <= cfg.eval_seed <= cfg.seed + cfg.rounds:
         raise ConfigError("dagger", "eval_seed", f"{cfg.eval_seed} is one of the training draws' seeds "
                                                  f"{cfg.seed}..{cfg.seed + cfg.rounds}: keep the test draw apart")
@@ -116,9 +122,11 @@ def round_scenario(cfg: DaggerConfig, r: int, catalog: Path) -> Scenario:
     return validate(scenario, f"dagger round {r}")
 
 
-def _collect_round(cfg: DaggerConfig, r: int) -> Path:
+def _collect_round(cfg: DaggerConfig, r: int) -> Optional[Path]:
     here = round_dir(cfg, r)
     here.mkdir(parents=True, exist_ok=True)
+    if r == 0 and cfg.init_policy:
+        return None  # round 0's policy is given: nothing to demonstrate
     drawn = draw_catalog(cfg.per_class, cfg.seed + r, load_families(cfg.families))
     catalog = _write_catalog(here / "objects.yaml", _catalog_with(cfg, drawn),
                              f"DAgger round {r}: {cfg.catalog_objects or 'no'} built-in objects and "
@@ -139,10 +147,14 @@ def _train_round(cfg: DaggerConfig, r: int) -> Path:
     policy = here / "policy.pt"
     if policy.is_file():
         return policy
-    data = [str(round_dir(cfg, k) / "data.h5") for k in range(r + 1)]
+    if r == 0 and cfg.init_policy:
+        shutil.copyfile(cfg.init_policy, policy)
+        return policy
+    first = 1 if cfg.init_policy else 0
+    data = [str(round_dir(cfg, k) / "data.h5") for k in range(first, r + 1)]
     resume = (here / "train" / "last.pt").is_file()  # an interrupted training continues
     train(TrainConfig(model=cfg.model, data=data, out=str(here / "train"), epochs=cfg.epochs, lr=cfg.lr,
-                      resume=resume, force=not resume,
+                      resume=resume, force=not resume, init_from=cfg.init_policy,
                       batch=cfg.batch, seed=cfg.seed + r, progress=cfg.progress, threads=cfg.threads,
                       tensorboard=False, model_overrides={"residual": cfg.residual},
                       preprocess=PreprocessConfig(seed=cfg.seed + r, target_source="q_commanded",

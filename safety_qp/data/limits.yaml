@@ -31,7 +31,7 @@
 #                      hard rows keep the scenario's: the same rules lost purse trials (5/10).
 # heavy-hard-slippery is at 1.25 x its first 6 / 12 N, the scale `hybrid-ctrl tune-limits
 #   --objects saran_wrap --trials 10 --scales 1.0,1.25,1.5,1.75,2.0,2.5` kept (success 0.5 at
-#   1.0, 0.7 from 1.25 up; the target is not reached at any scale, README "Safety filter").
+#   1.0, 0.7 from 1.25 up; the target is not reached at any scale, docs/safety.md).
 # taxel_max: the uSkin manual's absolute limit, never more than 3 N normal on one taxel.
 # objects: per-object overrides of any field, keyed by the object's catalog name; they apply on
 # top of the row that the object's labels select.

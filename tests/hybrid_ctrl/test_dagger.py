@@ -75,3 +75,22 @@ def test_the_same_command_resumes_without_redoing_a_round(tmp_path, fakes):
 def test_the_evaluation_draw_must_not_be_a_training_draw(tmp_path, fakes):
     with pytest.raises(ConfigError, match="eval_seed"):
         dg.dagger(dg.DaggerConfig(out=tmp_path / "run", rounds=3, seed=10, eval_seed=12, progress=False))
+
+
+def test_a_given_policy_is_round_zero_and_later_rounds_fine_tune_it(tmp_path, fakes):
+    start = tmp_path / "start.pt"
+    start.write_bytes(b"trained elsewhere")
+    dg.dagger(_cfg(tmp_path, init_policy=str(start)))
+    scenarios = [dg.load_scenario(c.scenario, check=False) for c in fakes["collect"]]
+    assert [s.controller for s in scenarios] == ["policy", "policy"]  # no demonstrations
+    assert scenarios[0].policy.checkpoint.endswith("round_0/policy.pt")
+    assert (tmp_path / "run" / "round_0" / "policy.pt").read_bytes() == b"trained elsewhere"
+    assert [c.seed for c in fakes["collect"]] == [4, 5]
+    assert [[dg.Path(d).parent.name for d in c.data] for c in fakes["train"]] == [["round_1"], ["round_1", "round_2"]]
+    assert all(c.init_from == str(start) for c in fakes["train"])
+    assert len(fakes["trials"]) == 3  # every round's policy evaluated, the given one too
+
+
+def test_a_missing_initial_policy_is_refused(tmp_path, fakes):
+    with pytest.raises(ConfigError, match="init_policy"):
+        dg.dagger(_cfg(tmp_path, init_policy=str(tmp_path / "none.pt")))

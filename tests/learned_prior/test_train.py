@@ -386,3 +386,30 @@ def test_cli_analyze_features_refuses_an_earlier_pca_json_unless_force(tmp_path,
     assert (out / "pca.json").read_bytes() == before
     assert main(command + ["--last-steps", "6", "--force"]) == 0
     assert _strict_json(capsys.readouterr().out)["last_steps"] == 6
+
+
+def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_normalisation(tmp_path, split, layout):
+    base = train(_config(tmp_path / "base", epochs=2), split, layout, log=lambda *a: None)
+    start = read_checkpoint(base["best"])
+    other = build_split(trials(layout.num_taxels, count=6)[2:], PreprocessConfig(steps=40))  # other statistics
+    tuned = train(_config(tmp_path / "tuned", epochs=1, model="model-i", model_overrides={}, init_from=base["best"]),
+                  other, layout, log=lambda *a: None)
+    end = read_checkpoint(tuned["last"])
+    assert end["model"] == start["model"]  # the checkpoint's model and config, whatever --model says
+    stats = [k for k in start["state_dict"] if k.endswith(("_mean", "_std"))]
+    assert len(stats) == 6
+    for key in stats:  # the inputs keep the scale the weights were trained on
+        torch.testing.assert_close(end["state_dict"][key], start["state_dict"][key])
+    moved = [k for k in start["state_dict"] if k not in stats and not torch.equal(start["state_dict"][k],
+                                                                                 end["state_dict"][k])]
+    assert moved  # and the weights were trained further
+    still = train(_config(tmp_path / "still", epochs=1, lr=1e-12, init_from=base["best"]), split, layout,
+                  log=lambda *a: None)
+    assert still["best_val"] == pytest.approx(base["best_val"], rel=1e-5)  # it starts where the checkpoint left off
+
+
+def test_fine_tuning_refuses_a_checkpoint_with_another_label_setting(tmp_path, split, layout):
+    base = train(_config(tmp_path / "base", epochs=1), split, layout, log=lambda *a: None)
+    with pytest.raises(CheckpointError, match="use_labels"):
+        train(_config(tmp_path / "tuned", epochs=1, init_from=base["best"], use_labels=False), split, layout,
+              log=lambda *a: None)
