@@ -31,6 +31,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--demo-trials", type=integer(1, 100), default=2, help="round 0: demonstrations per object")
     p.add_argument("--init-policy", default="", metavar="CHECKPOINT",
                    help="round 0's policy (no demonstrations); later rounds fine-tune it on the rollouts")
+    p.add_argument("--extra-data", nargs="+", default=[], metavar="DEMOS_H5",
+                   help="demonstration files pooled into every round's training (e.g. the --init-policy's own)")
     p.add_argument("--residual", action="store_true", help="the model predicts the offset from the measured joints")
     p.add_argument("--duration", type=number(0.0, 60.0), default=9.0, help="seconds per episode")
     p.add_argument("--model", default="gcn-lite")
@@ -51,6 +53,7 @@ def run(args) -> int:
                        else args.catalog_objects, seed=args.seed, eval_seed=args.eval_seed,
                        eval_per_class=args.eval_per_class, demo_noise=args.demo_noise, duration=args.duration,
                        demo_trials=args.demo_trials, residual=args.residual, init_policy=args.init_policy,
+                       extra_data=list(args.extra_data),
                        model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
                        workers=args.workers or 1, backend=backend_from_args(args), progress=args.progress)
     summary = dagger(cfg)

@@ -21,7 +21,7 @@ ticks the filter clamped and the long excursions.
 import copy
 import json
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import List, Optional
 
@@ -65,6 +65,8 @@ class DaggerConfig:
     # a checkpoint that is round 0's policy instead of behaviour cloning (no demonstrations); each
     # later round fine-tunes it (its weights and normalisation) on the rollouts of rounds 1..r
     init_policy: str = ""
+    # demonstration files pooled into every round's training data (e.g. the initial policy's own)
+    extra_data: List[str] = field(default_factory=list)
     epochs: int = 8
     lr: float = 1e-3
     batch: int = 100
@@ -84,6 +86,9 @@ def check_config(cfg: DaggerConfig) -> None:
         raise ConfigError("dagger", "rounds/per_class/eval_per_class/epochs/workers", "expected positive counts")
     if cfg.init_policy and not Path(cfg.init_policy).is_file():
         raise ConfigError("dagger", "init_policy", f"no checkpoint at {cfg.init_policy!r}")
+    for path in cfg.extra_data:
+        if not Path(path).is_file():
+            raise ConfigError("dagger", "extra_data", f"no demonstration file at {path!r}")
     if cfg.seed <= cfg.eval_seed <= cfg.seed + cfg.rounds:
         raise ConfigError("dagger", "eval_seed", f"{cfg.eval_seed} is one of the training draws' seeds "
                                                  f"{cfg.seed}..{cfg.seed + cfg.rounds}: keep the test draw apart")
@@ -151,7 +156,7 @@ def _train_round(cfg: DaggerConfig, r: int) -> Path:
         shutil.copyfile(cfg.init_policy, policy)
         return policy
     first = 1 if cfg.init_policy else 0
-    data = [str(round_dir(cfg, k) / "data.h5") for k in range(first, r + 1)]
+    data = [str(p) for p in cfg.extra_data] + [str(round_dir(cfg, k) / "data.h5") for k in range(first, r + 1)]
     resume = (here / "train" / "last.pt").is_file()  # an interrupted training continues
     train(TrainConfig(model=cfg.model, data=data, out=str(here / "train"), epochs=cfg.epochs, lr=cfg.lr,
                       resume=resume, force=not resume, init_from=cfg.init_policy,

@@ -94,3 +94,14 @@ def test_a_given_policy_is_round_zero_and_later_rounds_fine_tune_it(tmp_path, fa
 def test_a_missing_initial_policy_is_refused(tmp_path, fakes):
     with pytest.raises(ConfigError, match="init_policy"):
         dg.dagger(_cfg(tmp_path, init_policy=str(tmp_path / "none.pt")))
+
+
+def test_extra_demonstrations_join_every_rounds_training(tmp_path, fakes):
+    start, demos = tmp_path / "start.pt", tmp_path / "demos.h5"
+    start.write_bytes(b"trained elsewhere")
+    demos.write_bytes(b"")
+    dg.dagger(_cfg(tmp_path, init_policy=str(start), extra_data=[str(demos)]))
+    assert [c.data[0] for c in fakes["train"]] == [str(demos), str(demos)]
+    assert [len(c.data) for c in fakes["train"]] == [2, 3]
+    with pytest.raises(ConfigError, match="extra_data"):
+        dg.dagger(_cfg(tmp_path, extra_data=[str(tmp_path / "none.h5")]))
