@@ -30,7 +30,8 @@ def verdict(summary: dict) -> str:
     clamped = summary.get("safety_clamped_fraction")
     filtered = (f"the filter clamped {100 * clamped:.0f} % of ticks" if clamped is not None
                 else "safety filter off")
-    return (f"{summary['object']} ({summary['label_class']}), {summary['controller']} controller: {ok}; "
+    who = f"{summary['controller']} controller" + (" behind the safety filter" if clamped is not None else "")
+    return (f"{summary['object']} ({summary['label_class']}), {who}: {ok}; "
             f"peak total {peak:.1f} N against the class limit {limit:.1f} N ({peak / limit:.2f}x); {filtered}")
 
 
