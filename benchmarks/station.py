@@ -63,7 +63,7 @@ def main() -> None:
     parser.add_argument("--object", default="potato_chip_cylinder")
     parser.add_argument("--time-step", type=float, default=None, help="one time step for both models")
     args = parser.parse_args()
-    base = load_scenario(scenario_path("scripted"))  # the demonstrator alone: the station's cost, not the controller's
+    base = load_scenario(scenario_path("scripted"))  # the demonstrator alone: the station's cost
     base.recording = False
     base.duration = args.duration or base.duration
     base.station.object = args.object

@@ -349,15 +349,15 @@ def _tensorboard(out: Path, enabled: bool):
     return SummaryWriter(str(out / "tensorboard"))
 
 
-def initial_model(cfg: TrainConfig, layout) -> torch.nn.Module:
-    """The model of ``cfg.init_from`` (weights and normalisation as stored) in training mode;
-    CheckpointError when it is another model than ``cfg.model``, another label use or another
-    skin layout than the data's."""
-    model, ckpt = load_checkpoint(cfg.init_from, layout, model_name=cfg.model)
+def initial_model(cfg: TrainConfig, layout) -> Tuple[torch.nn.Module, TrainConfig]:
+    """The model of ``cfg.init_from`` (weights and normalisation as stored) in training mode, and
+    ``cfg`` with ``model`` set to its name; CheckpointError when it was trained with another
+    label use or for another skin layout than the data's."""
+    model, ckpt = load_checkpoint(cfg.init_from, layout)
     if bool(ckpt["model"]["use_labels"]) != cfg.use_labels:
         raise CheckpointError(f"{cfg.init_from}: use_labels {ckpt['model']['use_labels']} "
                               f"(requested {cfg.use_labels})")
-    return model.train()
+    return model.train(), dataclasses.replace(cfg, model=ckpt["model"]["name"])
 
 
 def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=print) -> dict:
@@ -367,9 +367,8 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     sizes; strict (no NaN or inf)."""
     check_settings(cfg)
     load_plugins(cfg.plugins)
-    if cfg.init_from:  # fine-tuning: the model is the checkpoint's
-        cfg = dataclasses.replace(cfg, model=read_checkpoint(cfg.init_from)["model"]["name"])
-    registered(cfg.model)  # KeyError naming the registered models
+    if not cfg.init_from:  # fine-tuning: the model is the checkpoint's (initial_model)
+        registered(cfg.model)  # KeyError naming the registered models
     ddp = distributed.from_environment()
     device = distributed.device_for(resolve_device(cfg.device), ddp)
     # process 0 owns the folder (and reports for the group); the others write nothing
@@ -397,7 +396,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     generator = torch.Generator().manual_seed(cfg.seed)
     train_set, val_set = _Tensors(split.train, device), _Tensors(split.validation, device)
     if cfg.init_from:
-        model = initial_model(cfg, layout)
+        model, cfg = initial_model(cfg, layout)
     else:
         check_model_fits(cfg, layout, device)
         model = build_model(cfg.model, layout, cfg.use_labels, **cfg.model_overrides)

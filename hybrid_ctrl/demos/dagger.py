@@ -2,11 +2,12 @@
 
 Dataset aggregation (Ross, Gordon & Bagnell 2011) with the privileged demonstrator as the
 expert. Round 0 records scripted demonstrations (with DART noise on the command) and trains
-the first policy on them (or, with ``init_policy``, takes a trained checkpoint as round 0's
-policy, which every later round fine-tunes on the rollouts instead of training from scratch); round r >= 1 rolls the policy of round r - 1 out *behind the safety
+the first policy on them; round r >= 1 rolls the policy of round r - 1 out *behind the safety
 filter*, records the states it visits with the command the re-planning demonstrator
-(:mod:`hybrid_ctrl.expert`) gives for each of them as the label, pools every round's data and
-trains the next policy on all of it. Each round draws fresh objects per label class from the
+(:mod:`hybrid_ctrl.expert`) gives for each of them as the label, pools every round's data (and
+``extra_data``) and trains the next policy on all of it. With ``init_policy`` a trained
+checkpoint is round 0's policy (no demonstrations) and every later round fine-tunes it instead
+of training from scratch. Each round draws fresh objects per label class from the
 class families (seed ``seed + r``, :mod:`plant.families`) besides the built-in catalog's
 training objects; every round's policy is evaluated behind the filter on one held-out draw
 (seed ``eval_seed``), never trained on. The catalog's untrained objects take no part.

@@ -69,5 +69,6 @@ def test_demo_runs_the_hybrid_and_says_so(tmp_path, capsys):
     assert summary["policy_checkpoint"].endswith("gcn-compact.pt")
     assert 0.0 <= summary["safety_clamped_fraction"] <= 1.0 and summary["safety_total_limit"] == 12.0
     verdict = printed.strip().splitlines()[-1]
-    assert verdict.startswith("potato_chip_cylinder (light-hard-slippery), policy controller behind the safety filter: ")
+    assert verdict.startswith("potato_chip_cylinder (light-hard-slippery), "
+                              "policy controller behind the safety filter: ")
     assert "against the class limit 12.0 N" in verdict and "% of ticks" in verdict
