@@ -1,7 +1,8 @@
 """The whole loop's speed: real-time factor on one core and per-tick cost of the systems inside it.
 
-For each controller -- ``scripted`` (the demonstrator), ``policy`` (the learned prior alone)
-and ``hybrid`` (the policy behind the safety filter, what the project runs) -- one episode per
+For each controller -- ``scripted`` (the clock demonstrator), ``expert`` (the state-feedback
+expert, :mod:`hybrid_ctrl.expert`), ``policy`` (the learned prior alone) and ``hybrid`` (the
+policy behind the safety filter, what the project runs) -- one episode per
 object runs in a fresh process pinned to one core, and the benchmark prints JSON with
 
 - ``real_time_factor``: simulated over wall seconds of the whole episode (the diagram as built
@@ -10,7 +11,7 @@ object runs in a fresh process pinned to one core, and the benchmark prints JSON
   skin's first and last sample (less sensitive than the wall clock to other work sharing the
   core; the two agree on an idle core);
 - ``tick_us``: p50 / p99 of the wall time of one periodic update of the policy system, the
-  safety filter system and the tactile skin, measured inside the running diagram (their
+  expert (its re-plans included), the safety filter system and the tactile skin, measured inside the running diagram (their
   ``_update`` wrapped with a timer), and of the policy + filter pair per control tick;
   ``tick_cpu_us``: the same for the thread's CPU time (a tick preempted by another process
   shows in the wall time only);
@@ -19,7 +20,7 @@ object runs in a fresh process pinned to one core, and the benchmark prints JSON
   output) and the rest (the physics, Drake's framework, the log sinks).
 
 Run: ``python benchmarks/closed_loop.py [--objects potato_chip_cylinder,sponge] [--duration 8]
-[--core 1] [--checkpoint FILE] [--controllers scripted,policy,hybrid]``. Goals: hybrid
+[--core 1] [--checkpoint FILE] [--controllers scripted,expert,policy,hybrid]``. Goals: hybrid
 >= 3x real time on one core, the policy + filter tick p99 <= 1 ms.
 """
 
@@ -33,7 +34,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-CONTROLLERS = ("scripted", "policy", "hybrid")
+CONTROLLERS = ("scripted", "expert", "policy", "hybrid")
 
 
 def _timed(cls, store: dict, key: str):
@@ -69,6 +70,7 @@ def _episode(task) -> dict:
         os.sched_setaffinity(0, {core})
     from hybrid_ctrl.episode import run_episode  # noqa: PLC0415 (after pinning: the worker's own imports)
     from hybrid_ctrl.scenario import load_scenario, validate  # noqa: PLC0415
+    from hybrid_ctrl.expert import StateExpert  # noqa: PLC0415
     from learned_prior.policy import PolicySystem  # noqa: PLC0415
     from plant.station import CommandSanitizer, ObjectPenetration  # noqa: PLC0415
     from plant.tactile_skin import TactileSkin  # noqa: PLC0415
@@ -77,6 +79,7 @@ def _episode(task) -> dict:
     times: dict = {}
     station_cpu: dict = {}
     _timed(PolicySystem, times, "policy")
+    _timed(StateExpert, times, "expert")
     _timed(SafetyFilter, times, "filter")
     _timed(TactileSkin, times, "skin")
     for cls, names in ((CommandSanitizer, ("_remember", "_desired", "_commanded")), (ObjectPenetration, ("_calc",))):
@@ -87,7 +90,7 @@ def _episode(task) -> dict:
     scenario.station.object = obj
     scenario.duration = duration
     scenario.recording = scenario.meshcat = False
-    scenario.controller = "scripted" if controller == "scripted" else "policy"
+    scenario.controller = controller if controller in ("scripted", "expert") else "policy"
     scenario.safety.enabled = controller == "hybrid"
     if checkpoint:
         scenario.policy.checkpoint = checkpoint

@@ -15,6 +15,7 @@ import sys
 from typing import Optional, Sequence
 
 import hybrid_ctrl.commands as package
+from hybrid_ctrl import interrupts
 from plant.config import ConfigError
 
 ALIASES = {"demo": "simulate"}  # a command defined in another command's module
@@ -44,11 +45,24 @@ def build_parser(only: Optional[str] = None) -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(_requested(argv)).parse_args(argv)
+    interrupts.install()  # SIGTERM ends a command as Ctrl-C does
     try:
-        return int(args.func(args) or 0)
+        return interrupts.exit_code(int(args.func(args) or 0))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM that the command did not report itself
+        print("\ninterrupted", file=sys.stderr)
+        return interrupts.exit_code(0, interrupted=True)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # an output that cannot be written (unwritable --out, full disk)
+        print(f"error: {os_error_line(error)}", file=sys.stderr)
+        return 2
+
+
+def os_error_line(error: OSError) -> str:
+    """``PATH: reason`` of an ``OSError`` (``reason`` alone when it names no file)."""
+    reason = error.strerror or str(error)
+    return f"{error.filename}: {reason}" if error.filename else reason
 
 
 if __name__ == "__main__":

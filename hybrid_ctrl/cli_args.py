@@ -119,7 +119,7 @@ def batch_from_args(args) -> tuple:
 def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
     """The scenario of ``--scenario`` (the shipped default when absent) with the flags that are
     given applied (``--object``, ``--catalog``, ``--controller``, ``--checkpoint``, ``--blend``,
-    ``--duration``, ``--meshcat``, ``--out``), then validated as a whole. With ``--catalog`` and
+    ``--duration``, ``--takeover``, ``--meshcat``, ``--out``), then validated as a whole. With ``--catalog`` and
     no ``--object``, a catalog without the scenario's object runs its first object (commands
     that take ``--objects`` choose their own)."""
     path = getattr(args, "scenario", None)
@@ -129,6 +129,7 @@ def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
                         ("catalog", lambda v: setattr(scenario.station, "catalog", str(v))),
                         ("controller", lambda v: setattr(scenario, "controller", v)),
                         ("duration", lambda v: setattr(scenario, "duration", float(v))),
+                        ("takeover", lambda v: setattr(scenario, "takeover", float(v))),
                         ("out", lambda v: setattr(scenario, "output_dir", str(v)))):
         value = getattr(args, flag, None)
         if value is not None:

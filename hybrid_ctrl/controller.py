@@ -35,8 +35,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
 from hybrid_ctrl.disturbance import CommandDisturbance
-from hybrid_ctrl.expert import ReplanningDemonstrator
+from hybrid_ctrl.expert import StateExpert
 from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.takeover import TakeoverSwitch
 from hybrid_ctrl.scripted import JointTrajectorySource, open_posture, scripted_keyframes
 from learned_prior.policy import policy_system
 from plant import ports
@@ -67,6 +68,8 @@ class ControllerHandles:
     # the hand got: the demonstrator's own command under scripted.command_noise, or the re-planning
     # demonstrator's under expert_labels (DAgger); None: the command the hand got
     label_command: Optional[object] = None
+    expert: Optional[object] = None  # hybrid_ctrl.expert.StateExpert where one is in the diagram
+
 
     def status_ports(self) -> Dict[str, object]:
         """The controller half's status outputs to log: ``safety.status``, ``policy.status``."""
@@ -75,6 +78,8 @@ class ControllerHandles:
             out["safety.status"] = self.safety.GetOutputPort("status")
         if self.controller.HasOutputPort("status"):
             out["policy.status"] = self.controller.GetOutputPort("status")
+        if self.expert is not None:
+            out["expert.phase"] = self.expert.GetOutputPort("phase")
         return out
 
 
@@ -94,6 +99,14 @@ def planning_spec(scenario: Scenario, spec: ObjectSpec, source: str = "<scenario
     if not override:
         return spec
     return dataclasses.replace(spec, labels=labels_from_names(override, source, "controller_labels_override"))
+
+
+def labels_ahead(scenario: Scenario) -> bool:
+    """Whether a recorded trajectory's ``q_commanded`` is the expert's label of each visited
+    state (:class:`hybrid_ctrl.expert.StateExpert`'s ``label``: its command, or its command
+    ``expert.label_horizon`` ahead) rather than a command the hand got: with ``expert_labels``
+    and whenever the expert drives. Such a target takes no further time shift."""
+    return bool(scenario.expert_labels or scenario.controller == "expert")
 
 
 def load_safety_limits(scenario: Scenario) -> LimitsTable:
@@ -132,18 +145,31 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
     check_station(station_diagram, layout)
     label_values, limits_object = controller_labels(scenario, spec)
     labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
-    label_command = None
+    label_command, expert = None, None
+    if scenario.controller == "expert" or scenario.expert_labels or scenario.takeover > 0:
+        expert = _add_expert(builder, station_diagram, scenario, spec, layout)
     if scenario.controller == "policy":
         controller = _add_policy(builder, station_diagram, scenario, spec, labels, label_values, layout)
-        times, knots, ik_ok = [0.0], [open_posture()], None
+        times, knots, ik_ok = [0.0], [open_posture(scenario.scripted.open_thumb)], None
         proposal = controller.GetOutputPort("proposal")
+    elif scenario.controller == "expert":
+        controller, proposal = expert, expert.GetOutputPort("joint_targets")
+        times, knots, ik_ok = [0.0], [open_posture(scenario.scripted.open_thumb)], None
+        label_command = expert.GetOutputPort("label")  # a demonstration's label: the expert's
+        if scenario.scripted.command_noise > 0:  # DART noise on the expert's command; its label stays
+            proposal = _add_disturbance(builder, scenario, proposal, noise_seed)
     else:
         controller, times, knots, ik_ok = _add_scripted(builder, scenario, spec, object_pose_xy_yaw)
         proposal = controller.get_output_port()
         if scenario.scripted.command_noise > 0:
             label_command, proposal = proposal, _add_disturbance(builder, scenario, proposal, noise_seed)
+    if scenario.takeover > 0:  # the scenario's controller until takeover, the expert after
+        switch = builder.AddNamedSystem("takeover", TakeoverSwitch(scenario.takeover))
+        builder.Connect(proposal, switch.GetInputPort("before"))
+        builder.Connect(expert.GetOutputPort("joint_targets"), switch.GetInputPort("after"))
+        proposal = switch.GetOutputPort("command")
     if scenario.expert_labels:
-        label_command = _add_expert(builder, station_diagram, scenario, spec)
+        label_command = expert.GetOutputPort("label")
     command, safety, visualizer = proposal, None, None
     if scenario.safety.enabled:
         safety = _add_safety(builder, station_diagram, scenario, layout, limits_object, proposal, labels,
@@ -153,7 +179,7 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
             visualizer = _add_safety_visualizer(builder, station_diagram, scenario, meshcat, safety, proposal, command)
     builder.Connect(command, station_diagram.GetInputPort(ports.HAND_POSITION_COMMAND))
     return ControllerHandles(controller, labels, safety, visualizer, proposal, command, label_values,
-                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots), label_command)
+                             limits_object, np.asarray(knots[0], float), ik_ok, (times, knots), label_command, expert)
 
 
 def _add_scripted(builder, scenario: Scenario, spec: ObjectSpec, object_pose_xy_yaw):
@@ -166,13 +192,16 @@ def _add_scripted(builder, scenario: Scenario, spec: ObjectSpec, object_pose_xy_
     return controller, times, knots, bool(ik_ok)
 
 
-def _add_expert(builder, station_diagram, scenario: Scenario, spec: ObjectSpec):
-    """The re-planning demonstrator in the shadow of the controller; -> its command port."""
-    expert = builder.AddNamedSystem("expert", ReplanningDemonstrator(
-        planning_spec(scenario, spec), scenario.station.hand_height, scenario.scripted, scenario.control_period))
-    builder.Connect(station_diagram.GetOutputPort(ports.OBJECT_STATE), expert.GetInputPort(ports.OBJECT_STATE))
-    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), expert.GetInputPort(ports.HAND_STATE))
-    return expert.GetOutputPort("joint_targets")
+def _add_expert(builder, station_diagram, scenario: Scenario, spec: ObjectSpec, layout) -> StateExpert:
+    """The state-feedback expert (:class:`hybrid_ctrl.expert.StateExpert`, named ``expert``),
+    reading the station's object state, hand state and skin: the controller, the takeover's
+    second driver or the labeller of visited states."""
+    expert = builder.AddNamedSystem("expert", StateExpert(
+        planning_spec(scenario, spec), scenario.station.hand_height, scenario.scripted, scenario.control_period,
+        layout.fingers, scenario.expert))
+    for name in (ports.OBJECT_STATE, ports.HAND_STATE, ports.HAND_TACTILE):
+        builder.Connect(station_diagram.GetOutputPort(name), expert.GetInputPort(name))
+    return expert
 
 
 def _add_disturbance(builder, scenario: Scenario, proposal, noise_seed: int):

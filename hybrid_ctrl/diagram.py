@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
-from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
 
@@ -26,6 +25,7 @@ from hybrid_ctrl.scenario import Scenario
 from plant import ports
 from plant.hardware_emulator import build_hardware_emulator, emulator_context_setup
 from plant.hardware_station import build_hardware_station
+from plant.lcm_systems import open_lcm
 from plant.objects import ObjectSpec, load_catalog
 from plant.skin_layout import load_layout
 from plant.station import build_sim_station
@@ -131,7 +131,7 @@ def build_diagram(scenario: Scenario, meshcat=None, lcm=None, *, trial: int = 0,
     builder = DiagramBuilder()
     emulator = emulator_system = None
     if hardware:
-        lcm = lcm if lcm is not None else DrakeLcm(scenario.hardware.lcm_url)
+        lcm = lcm if lcm is not None else open_lcm(scenario.hardware.lcm_url)
         layout = hardware_layout(scenario)
         if loopback:
             emulator = build_hardware_emulator(None, scenario.hardware, lcm, scenario.emulator, scenario.station)

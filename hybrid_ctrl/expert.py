@@ -1,43 +1,77 @@
-"""The scripted demonstrator answering from the state the hand is in: the DAgger expert.
+"""The privileged expert: a grasp controller that answers from the state, not the clock.
 
-The demonstrator (:mod:`hybrid_ctrl.scripted`) plans keyframes from the object's initial pose
-and plays them by the clock. A policy does not know the clock, and behind the filter it runs
-ahead of the demonstrator's schedule in some phases and behind it in others, so an expert that
-answers by the clock would contradict it: fingers already closed on the object at 1 s would be
-told to open, because the schedule pinches at 3 s. :class:`ReplanningDemonstrator` answers from
-the state instead, in two ways:
+:class:`StateExpert` reads what the simulator knows (the object's pose and velocity, the skin's
+normal force per finger, the measured joints and speeds) and decides its phase from events,
+with hysteresis (a phase only moves forward, except that a dropped object restarts the
+approach):
 
-- **where the object is**: it reads ``object.state`` every control period and re-plans from the
-  object's current position and yaw on the desk, ``(x, y, half_height)`` and yaw, whenever they
-  differ from its plan's by more than ``replan_distance`` or ``replan_angle``. Heights stay the
-  plan's (the lift is to a height below the palm).
-- **how far the grasp has come** (the phase): the measured joints ``q`` are matched to the plan
-  ``c(s)`` (``s`` the plan's own time), searching forward from the phase of the last tick:
-  ``s* = the last s of the run around argmin_{s >= s_prev} |q - c(s)| where the distance stays
-  within `phase_tolerance` of its minimum`` (so a hold or a hand that has not moved does not
-  stall the phase). The command is the plan ``lookahead`` ahead of that phase, ``c(s* + L)``:
-  the point the demonstrator's own command leads its joints by. A fingertip stopped on the
-  object's surface sits short of the plan's pinch by the squeeze, so the command keeps the
-  squeeze while the fingers are blocked and moves on with the lift once they move with it.
+======  ===================================================================================
+phase   command, and the event that ends it
+======  ===================================================================================
+open    the open posture; ends when the joints are there and the object rests (< 2 cm/s)
+hover   open -> hover (the thumb's waypoint); ends when the joints' progress ``s`` >= 0.97,
+        or when they have stopped short (speed < ``stall_speed`` for ``stall_ticks`` with the
+        command at the lead bound or the segment's end: a joint limit, the object in the way)
+pre     hover -> pre-pinch; ends likewise
+close   per gripping finger, pre-pinch -> pinch until the finger *touches* (its skin normal
+        total > ``touch_force``), is blocked (speed < ``stall_speed`` for ``stall_ticks`` with
+        its command at the lead bound or the segment's end)
+        or arrives; from then ``q_touch + squeeze_offset`` (:mod:`hybrid_ctrl.expert_plan`).
+        Ends when every gripping finger is latched and their joints have settled
+lift    squeeze -> squeeze + (q_lift - q_pinch); ends when ``s`` >= 0.97 and the object is
+        off the desk
+power   -> + (q_power - q_lift), the pull into the palm; ends when ``s`` >= 0.97
+hold    the final command
+======  ===================================================================================
 
-It is privileged (it reads the object's pose), the policy is not.
+Any gripping finger touching promotes an approach phase to ``close``; the object off the desk
+by more than ``lifted_height`` with two gripping fingers on it promotes an earlier phase to
+``lift`` (so the expert can take over from any state a learner reaches). After the pinch, the
+object back on the desk with no finger on it for ``drop_ticks`` re-plans and restarts at
+``pre``. While no finger has touched, the plan (:func:`hybrid_ctrl.expert_plan.make_plan`) is
+re-made whenever the object has moved more than ``replan_distance`` / ``replan_angle``.
+
+**Motion within a phase** follows the straight joint-space segment ``base + f Delta`` of the
+phase (``Delta`` the plan's keyframe difference, ``base`` where the segment starts). The
+joints' progress along it is their projection, ``s = <q - ref, Delta> / |Delta|^2``; the
+command's fraction advances at the demonstrator's pace but never leads the joints by more than
+``max_lead`` rad along ``Delta``::
+
+    f <- min(f + dt / T,  s + max_lead / |Delta|,  1)
+
+with ``T`` the demonstrator's duration of that phase (``ScriptedGraspConfig.t_*``) and ``f``
+set to ``s`` when a phase is entered. A hand that follows moves at the demonstrator's pace; a
+blocked or lagging one is never commanded far ahead of where it is. The command is a function
+of the state and the expert's memory (phase, ``f``, ``ref``, ``base``, the touch joints),
+never of the clock.
+
+**The label** (output ``label``) is the expert's answer for the visited state: with
+``label_horizon`` = 0 (the default) its command; with ``label_horizon`` = H > 0 the command H
+seconds ahead along the expert's own answer, ``f + H / T``, running on into the next phase's
+segment past the end (an approximation: it does not foresee a touch or a settle). Either way it
+is computed from the state and the expert's memory, so a demonstration's target and a DAgger
+label of the same state are the same number, and the preprocessing shifts neither
+(``target_ahead``).
 """
 
-from typing import Tuple
+from dataclasses import dataclass
+from typing import Optional, Tuple
 
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
-from pydrake.common.value import AbstractValue
 from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import BasicVector, LeafSystem
-from pydrake.trajectories import PiecewisePolynomial
 
-from hybrid_ctrl.scripted import ScriptedGraspConfig, scripted_keyframes
-from plant.allegro_figures import NUM_JOINTS
+from hybrid_ctrl.expert_plan import ExpertPlan, finger_joints, make_plan
+from hybrid_ctrl.scripted import ScriptedGraspConfig
+from plant.allegro_figures import FINGERS, NUM_JOINTS
 from plant.objects import ObjectSpec
 
 OBJECT_STATE_SIZE = 13  # [qw qx qy qz x y z, w, v]
-LOOKAHEAD = 0.05  # s of plan time the command leads the phase the joints have reached
+PHASES = ("open", "hover", "pre", "close", "lift", "power", "hold")
+OPEN, HOVER, PRE, CLOSE, LIFT, POWER, HOLD = range(len(PHASES))
+NUM_FINGERS = len(FINGERS)
+ARRIVED = 0.97  # segment progress that counts as arrival
 
 
 def desk_pose(object_state: np.ndarray) -> Tuple[float, float, float]:
@@ -47,74 +81,255 @@ def desk_pose(object_state: np.ndarray) -> Tuple[float, float, float]:
     return float(object_state[4]), float(object_state[5]), float(np.degrees(yaw))
 
 
-class ReplanningDemonstrator(LeafSystem):
-    """Inputs ``object.state`` (13) and ``hand.state`` (32, measured q then v); outputs
-    ``joint_targets`` (16, rad: the demonstrator's command for this object pose and grasp
-    phase), ``phase`` (1, s: the plan time the hand has reached) and ``replans`` (1: plans made).
+@dataclass
+class ExpertConfig:
+    """Thresholds of :class:`StateExpert` (see the module docstring)."""
 
-    ``spec``: the object as the demonstrator is told about it (its labels pick the squeeze);
-    ``replan_distance`` (m) and ``replan_angle`` (deg): how far the object may move from its
-    plan's pose before the next tick re-plans; ``lookahead`` (s of plan time) and
-    ``phase_tolerance`` (rad, the joint-space distance): see the module docstring."""
+    max_lead: float = 0.08  # rad along a segment: the most the command leads the joints' progress
+    label_horizon: float = 0.0  # s, the label is the command this far ahead along the expert's own answer
+    touch_force: float = 0.3  # N, skin normal total on a finger that counts as touch
+    stall_speed: float = 0.05  # rad/s, a finger slower than this ...
+    stall_ticks: int = 15  # ... for this many ticks with its command at the lead bound or the end is blocked
+    settle_speed: float = 0.25  # rad/s, gripping joints slower than this have settled ...
+    settle_ticks: int = 5  # ... for this many ticks before the lift
+    rest_speed: float = 0.02  # m/s, the object rests below this speed
+    lifted_height: float = 0.003  # m above its resting height: off the desk
+    drop_ticks: int = 20  # object down and untouched this long after the pinch: start again
+    replan_distance: float = 0.003  # m
+    replan_angle: float = 3.0  # deg
 
-    def __init__(self, spec: ObjectSpec, hand_height: float, config: ScriptedGraspConfig, period: float,
-                 replan_distance: float = 0.003, replan_angle: float = 3.0, lookahead: float = LOOKAHEAD,
-                 phase_tolerance: float = 0.01):
+
+def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
+    """The demonstrator's duration of each phase's motion, indexed by phase (s)."""
+    return np.array([c.t_open, c.t_hover - c.t_open, c.t_pre - c.t_hover, c.t_pinch - c.t_pre,
+                     c.t_lift - c.t_pinch, c.t_power - c.t_lift, 1.0])
+
+
+def keyframe_deltas(plan: ExpertPlan) -> np.ndarray:
+    """(7, 16): the segment ``Delta`` of each phase (zero for open and hold)."""
+    k = [plan.q_open, plan.q_open, plan.q_hover, plan.q_pre, plan.q_pinch, plan.q_lift, plan.q_power]
+    deltas = np.zeros((len(PHASES), NUM_JOINTS))
+    for p in range(HOVER, HOLD):
+        deltas[p] = k[p + 1] - k[p]
+    return deltas
+
+
+def progress(q: np.ndarray, ref: np.ndarray, delta: np.ndarray) -> float:
+    """``s = <q - ref, delta> / |delta|^2`` (1 for a zero segment)."""
+    norm2 = float(delta @ delta)
+    return 1.0 if norm2 < 1e-12 else float((q - ref) @ delta) / norm2
+
+
+class StateExpert(LeafSystem):
+    """Inputs ``object.state`` (13), ``hand.state`` (32: q then v), ``hand.tactile`` (3N);
+    outputs ``joint_targets`` (16, rad), ``label`` (16, rad: the command ``label_horizon`` ahead),
+    ``phase`` (1: index into :data:`PHASES`) and ``replans`` (1: plans made).
+
+    ``spec``: the object as the expert is told about it (its labels pick the squeeze);
+    ``fingers``: the skin layout's finger name per taxel (``SkinLayout.fingers``)."""
+
+    def __init__(self, spec: ObjectSpec, hand_height: float, scripted: ScriptedGraspConfig, period: float,
+                 fingers: np.ndarray, config: Optional[ExpertConfig] = None):
         super().__init__()
-        self._spec, self._hand_height, self._config = spec, hand_height, config
-        self._distance, self._angle = replan_distance, replan_angle
-        self._period, self._lookahead, self._tolerance = float(period), float(lookahead), float(phase_tolerance)
+        self._spec, self._hand_height, self._scripted = spec, hand_height, scripted
+        self._c = config or ExpertConfig()
+        self._period = float(period)
+        self._times = segment_times(scripted)
+        names = np.asarray(fingers)
+        self._finger_of_taxel = [np.flatnonzero(names == f) for f in FINGERS]
         self._object = self.DeclareVectorInputPort("object.state", OBJECT_STATE_SIZE)
         self._hand = self.DeclareVectorInputPort("hand.state", 2 * NUM_JOINTS)
-        self._command = self.DeclareDiscreteState(np.zeros(NUM_JOINTS))
-        self._phase = self.DeclareDiscreteState(np.zeros(1))
-        self._plans = self.DeclareDiscreteState(np.zeros(1))
-        self._plan = self.DeclareAbstractState(AbstractValue.Make((None, None, None)))  # (pose, trajectory, samples)
-        self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        for name, index, size in (("joint_targets", self._command, NUM_JOINTS), ("phase", self._phase, 1),
-                                  ("replans", self._plans, 1)):
+        self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * len(names))
+        # memory: phase, replans, segment base and ref, touch latch and joints, dwell counters
+        self._x = {name: self.DeclareDiscreteState(np.zeros(size)) for name, size in (
+            ("command", NUM_JOINTS), ("label", NUM_JOINTS), ("phase", 1), ("replans", 1),
+            ("base", NUM_JOINTS), ("ref", NUM_JOINTS), ("latched", NUM_FINGERS), ("q_touch", NUM_JOINTS),
+            ("stall", NUM_FINGERS), ("settle", 1), ("drop", 1), ("frac", NUM_FINGERS), ("was_lifted", 1),
+            ("plan_pose", 3))}
+        self._plans = {}  # pose -> plan: a plan is a function of the pose, memoised (the state holds the pose)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        for name, size in (("joint_targets", NUM_JOINTS), ("label", NUM_JOINTS), ("phase", 1), ("replans", 1)):
+            index = self._x["command" if name == "joint_targets" else name]
             self.DeclareVectorOutputPort(name, BasicVector(size),
                                          lambda c, o, i=index: o.SetFromVector(c.get_discrete_state(i).value()),
                                          {self.xd_ticket()})
 
-    def plan(self, pose: Tuple[float, float, float]) -> PiecewisePolynomial:
-        """The demonstrator's keyframe trajectory for the object resting at ``pose`` (x, y, yaw deg)."""
-        x, y, yaw = pose
-        times, knots, _ = scripted_keyframes(self._spec, np.array([x, y, self._spec.half_height]),
-                                             self._hand_height, yaw, self._config)
-        return PiecewisePolynomial.FirstOrderHold(np.asarray(times), np.column_stack(knots))
+    # -- plan ------------------------------------------------------------------------------
+    def plan(self, pose: Tuple[float, float, float]) -> ExpertPlan:
+        """The grasp plan for the object resting at ``pose`` = (x, y, yaw deg) (memoised)."""
+        key = tuple(float(v) for v in pose)
+        if key not in self._plans:
+            if len(self._plans) > 256:
+                self._plans.clear()
+            self._plans[key] = make_plan(self._spec, key, self._hand_height, self._scripted)
+        return self._plans[key]
 
-    def phase_of(self, q: np.ndarray, samples: np.ndarray, start: int) -> int:
-        """The index (on the plan's grid of control periods) of the phase joints ``q`` have
-        reached, searching forward from index ``start`` (module docstring)."""
-        distance = np.linalg.norm(samples[start:] - q, axis=1)
-        best = int(np.argmin(distance))
-        near = distance <= distance[best] + self._tolerance
-        end = best
-        while end + 1 < len(near) and near[end + 1]:
-            end += 1
-        return start + end
-
-    def _moved(self, old, new) -> bool:
-        if old is None:
+    def _moved(self, plan: Optional[ExpertPlan], pose) -> bool:
+        if plan is None:
             return True
-        turn = abs((new[2] - old[2] + 180.0) % 360.0 - 180.0)
-        return float(np.hypot(new[0] - old[0], new[1] - old[1])) > self._distance or turn > self._angle
+        old = plan.pose
+        turn = abs((pose[2] - old[2] + 180.0) % 360.0 - 180.0)
+        return float(np.hypot(pose[0] - old[0], pose[1] - old[1])) > self._c.replan_distance \
+            or turn > self._c.replan_angle
 
+    # -- the tick --------------------------------------------------------------------------
     def _update(self, context, state):
-        pose = desk_pose(self._object.Eval(context))
-        old_pose, trajectory, samples = context.get_abstract_state(self._plan).get_value()
-        plans = state.get_mutable_discrete_state(self._plans)
-        if self._moved(old_pose, pose):
-            trajectory = self.plan(pose)
-            grid = np.arange(0.0, trajectory.end_time() + 0.5 * self._period, self._period)
-            samples = trajectory.vector_values(grid).T  # (K, 16): the plan at every control period
-            state.get_mutable_abstract_state(self._plan).set_value((pose, trajectory, samples))
-            plans.SetAtIndex(0, plans.GetAtIndex(0) + 1)
-        q = self._hand.Eval(context)[:NUM_JOINTS]
-        start = int(round(context.get_discrete_state(self._phase).GetAtIndex(0) / self._period))
-        k = self.phase_of(q, samples, min(start, len(samples) - 1)) if np.all(np.isfinite(q)) else start
-        state.get_mutable_discrete_state(self._phase).SetAtIndex(0, k * self._period)
-        t = min(k * self._period + self._lookahead, trajectory.end_time())
-        state.get_mutable_discrete_state(self._command).SetFromVector(trajectory.value(t).ravel())
+        m = {name: context.get_discrete_state(i).value().copy() for name, i in self._x.items()}
+        plan = self.plan(m["plan_pose"]) if m["replans"][0] > 0 else None
+        obj = self._object.Eval(context)
+        hand = self._hand.Eval(context)
+        q, v = hand[:NUM_JOINTS], hand[NUM_JOINTS:]
+        if not (np.all(np.isfinite(obj)) and np.all(np.isfinite(hand))):
+            return  # keep the last command (a fault never releases a grasp)
+        tactile = np.asarray(self._tactile.Eval(context)).reshape(-1, 3)[:, 2]
+        touch = np.array([tactile[idx].sum() > self._c.touch_force for idx in self._finger_of_taxel])
+        pose = desk_pose(obj)
+        lifted = obj[6] - self._spec.half_height > self._c.lifted_height
+        resting = float(np.linalg.norm(obj[10:13])) < self._c.rest_speed
+        phase = int(m["phase"][0])
+        replan = (plan is None or (phase <= CLOSE and not m["latched"].any() and not lifted
+                                   and self._moved(plan, pose)))
+        if replan:
+            plan = self.plan(pose)
+            m["plan_pose"][:] = plan.pose
+            m["replans"][0] += 1
+            if phase in (HOVER, PRE, CLOSE):  # the segment re-aims from where the command is
+                m["base"][:] = m["ref"][:] = m["command"]
+        deltas = keyframe_deltas(plan)
+        grip = list(plan.gripping)
+        height = float(obj[6]) - self._spec.half_height
+        phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip)
+        command, label = self._command(phase, m, plan, deltas, q, v, touch, grip)
+        m["phase"][0], m["command"][:], m["label"][:] = phase, command, label
+        for name, i in self._x.items():
+            state.get_mutable_vector(i).SetFromVector(m[name])
+
+    @staticmethod
+    def _target(plan: ExpertPlan, phase: int) -> np.ndarray:
+        """Where an approach phase's segment ends."""
+        return {HOVER: plan.q_hover, PRE: plan.q_pre, CLOSE: plan.q_pinch}[phase]
+
+    def _delta(self, phase: int, plan: ExpertPlan, m, deltas) -> np.ndarray:
+        """The segment of ``phase``: from its base to the plan's target in the approach, the
+        plan's keyframe difference in the lift and the pull."""
+        return self._target(plan, phase) - m["base"] if phase in (HOVER, PRE, CLOSE) else deltas[phase]
+
+    def _enter(self, phase: int, m, plan: ExpertPlan, q: np.ndarray, deltas, s_entry: float = 0.0) -> int:
+        """Set the memory for entering ``phase`` from the state (``s_entry``: progress already made).
+        An approach segment starts at the current command; the lift and the pull at the current
+        command and joints, ``s_entry`` of the way along."""
+        if phase in (HOVER, PRE, CLOSE):  # the hover leaves the open posture the hand starts in
+            m["base"][:] = m["ref"][:] = plan.q_open if phase == HOVER else m["command"]
+        elif phase in (LIFT, POWER):
+            m["base"][:] = m["command"] - s_entry * deltas[phase]
+            m["ref"][:] = q - s_entry * deltas[phase]
+        m["settle"][0] = m["drop"][0] = 0
+        m["stall"][:] = 0
+        m["frac"][:] = s_entry
+        return phase
+
+    def _events(self, phase, m, plan, deltas, q, v, touch, height, resting, grip) -> int:
+        c = self._c
+        lifted = height > c.lifted_height
+        touching = touch[grip]
+        if phase < CLOSE and touching.any():
+            phase = self._enter(CLOSE, m, plan, q, deltas)
+        if phase < LIFT and lifted and touching.sum() >= 2:
+            for f in grip:  # take over from a grasp in the air: squeeze from where the fingers are
+                self._latch(m, plan, f, q)
+            m["command"][:] = self._close_command(m, plan, q, grip, deltas)
+            s = float(np.clip(height / plan.lift_height, 0.0, 1.0)) if plan.lift_height > 0 else 1.0
+            phase = self._enter(LIFT, m, plan, q, deltas, s)
+        if lifted and phase >= LIFT:
+            m["was_lifted"][0] = 1
+        missed = phase == LIFT and m["frac"][0] >= 1.0 and not lifted
+        if phase >= LIFT and not lifted and ((m["was_lifted"][0] and not touching.any()) or missed):
+            m["drop"][0] += 1
+            if m["drop"][0] >= c.drop_ticks:  # dropped: start again from where the object lies
+                m["latched"][:] = m["was_lifted"][0] = 0
+                return self._enter(PRE, m, plan, q, deltas)
+        else:
+            m["drop"][0] = 0
+        if phase == OPEN and np.max(np.abs(q - plan.q_open)) < 0.05 and resting:
+            phase = self._enter(HOVER, m, plan, q, deltas)
+        elif phase in (HOVER, PRE):
+            delta = self._delta(phase, plan, m, deltas)
+            s = progress(q, m["ref"], delta)
+            blocked = self._stalled(m, 0, m["frac"][0], m["frac"][0] - s, delta, v)
+            if s >= ARRIVED or blocked:  # arrived, or stopped short (a joint limit, the object)
+                phase = self._enter(phase + 1, m, plan, q, deltas)
+        elif phase == CLOSE and all(m["latched"][f] for f in grip):
+            speed = max(float(np.max(np.abs(v[finger_joints(f)]))) for f in grip)
+            m["settle"][0] = m["settle"][0] + 1 if speed < c.settle_speed else 0
+            if m["settle"][0] >= c.settle_ticks:
+                phase = self._enter(LIFT, m, plan, q, deltas)
+        elif phase == LIFT and m["frac"][0] >= 1.0 and progress(q, m["ref"], deltas[LIFT]) >= 0.85 and lifted:
+            phase = self._enter(POWER, m, plan, q, deltas)
+        elif phase == POWER and m["frac"][0] >= 1.0:
+            phase = self._enter(HOLD, m, plan, q, deltas)
+        return phase
+
+    def _latch(self, m, plan: ExpertPlan, f: int, q: np.ndarray) -> None:
+        j = finger_joints(f)
+        m["latched"][f] = 1
+        m["q_touch"][j] = q[j]
+
+    def _close_command(self, m, plan: ExpertPlan, q, grip, deltas) -> np.ndarray:
+        command = plan.q_pinch.copy()
+        for f in grip:
+            j = finger_joints(f)
+            if m["latched"][f]:
+                command[j] = m["q_touch"][j] + plan.squeeze_offset[j]
+        return command
+
+    def _advance(self, m, i: int, s: float, delta: np.ndarray, time: float) -> float:
+        """The command's new fraction along ``delta`` (memory slot ``i``; module docstring)."""
+        norm = float(np.linalg.norm(delta))
+        bound = s + (self._c.max_lead / norm if norm > 1e-9 else 1.0)
+        f = min(m["frac"][i] + self._period / time, bound, 1.0)
+        m["frac"][i] = f
+        return f
+
+    def _command(self, phase, m, plan, deltas, q, v, touch, grip) -> Tuple[np.ndarray, np.ndarray]:
+        c, T = self._c, self._times
+        if phase == OPEN:
+            return plan.q_open.copy(), plan.q_open.copy()
+        if phase == HOLD:
+            return m["command"].copy(), m["command"].copy()
+        if phase == CLOSE:
+            command = self._close_command(m, plan, q, grip, deltas)
+            label = command.copy()
+            delta = self._delta(CLOSE, plan, m, deltas)
+            for f in grip:
+                j = finger_joints(f)
+                if m["latched"][f]:
+                    continue
+                s = progress(q[j], m["ref"][j], delta[j])
+                frac = self._advance(m, f, s, delta[j], T[CLOSE])
+                if touch[f] or s >= ARRIVED or self._stalled(m, f, frac, frac - s, delta[j], v[j]):
+                    self._latch(m, plan, f, plan.q_surface if s >= ARRIVED and not touch[f] else q)
+                    command[j] = label[j] = m["q_touch"][j] + plan.squeeze_offset[j]
+                    continue
+                command[j] = m["base"][j] + frac * delta[j]
+                label[j] = m["base"][j] + min(frac + c.label_horizon / T[CLOSE], 1.0) * delta[j]
+            return command, label
+        delta = self._delta(phase, plan, m, deltas)
+        frac = self._advance(m, 0, progress(q, m["ref"], delta), delta, T[phase])
+        ahead = frac + c.label_horizon / T[phase]
+        command = m["base"] + frac * delta
+        label = m["base"] + min(ahead, 1.0) * delta
+        if ahead > 1.0 and phase + 1 < HOLD:  # the label runs on into the next segment
+            label = label + min((ahead - 1.0) * T[phase] / T[phase + 1], 1.0) * deltas[phase + 1]
+        return command, label
+
+    def _stalled(self, m, f: int, frac: float, lead: float, delta: np.ndarray, v_f: np.ndarray) -> bool:
+        """Finger ``f`` blocked: slower than ``stall_speed`` with its command at the lead bound
+        or at the segment's end (the joints short of it)."""
+        norm = float(np.linalg.norm(delta))
+        at_bound = frac >= 1.0 or (norm > 1e-9 and lead * norm >= 0.9 * self._c.max_lead)
+        if at_bound and float(np.max(np.abs(v_f))) < self._c.stall_speed:
+            m["stall"][f] += 1
+        else:
+            m["stall"][f] = 0
+        return m["stall"][f] >= self._c.stall_ticks

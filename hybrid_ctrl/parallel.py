@@ -4,7 +4,12 @@ A caller passes ``(function, tasks)`` and a :class:`Backend`; :func:`parallel_ma
 ``[function(t) for t in tasks]`` in order, :func:`as_completed` yields ``(index, result)`` as
 each task finishes. Backends:
 
-- ``local``: in this process with one worker, else in spawned processes on this machine;
+- ``local``: in this process with one worker, else in spawned processes on this machine. A
+  task whose worker process dies (killed, out of memory, a crash in native code) is run again
+  in a fresh pool with every task that was in flight with it, up to ``max_retries`` times, as on
+  Ray; each task's result is taken once. Workers ignore Ctrl-C (the terminal sends it to the
+  whole group): the caller stops them; an error, an interrupt (Ctrl-C, SIGTERM) or closing the
+  iterator early kills the running workers, so none outlives the caller's command;
 - ``ray``: as Ray tasks, on the cluster at ``address`` (``ray start --head`` on one machine,
   ``ray start --address HEAD:6379`` on the others) or, without an address, on a local Ray
   instance that listens on loopback only. A task whose worker process dies (a crashed or lost
@@ -27,7 +32,10 @@ from __future__ import annotations
 import hashlib
 import multiprocessing
 import os
+import signal
 import tempfile
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import closing
 from dataclasses import dataclass
 from itertools import islice
@@ -50,8 +58,8 @@ class Backend:
     ``kind``: ``local`` or ``ray``. ``workers``: local, the number of processes (None: 1);
     ray, the most tasks in flight at once (None: as many as the cluster schedules, one CPU
     each) and the CPUs of a local instance (None: this machine's). ``address``: ray, the
-    cluster's ``HOST:PORT`` (None: start a local instance). ``max_retries``: ray, how many
-    times a task whose worker died is run again."""
+    cluster's ``HOST:PORT`` (None: start a local instance). ``max_retries``: how many times a
+    task whose worker died is run again (both backends)."""
 
     kind: str = "local"
     workers: Optional[int] = None
@@ -137,7 +145,7 @@ def as_completed(function: Callable, tasks: Sequence, backend: Backend | int | N
     packed = [pack(task) for task in tasks]
     if backend.kind == "ray":
         return _ray_completed(function, packed, backend)
-    return _local_completed(function, packed, backend.workers or 1, initializer)
+    return _local_completed(function, packed, backend.workers or 1, initializer, backend.max_retries)
 
 
 def parallel_map(function: Callable, tasks: Sequence, backend: Backend | int | None = 1, progress: bool = False,
@@ -153,18 +161,74 @@ def parallel_map(function: Callable, tasks: Sequence, backend: Backend | int | N
     return results
 
 
-def _local_completed(function, packed, workers: int, initializer) -> Iterator[Tuple[int, Any]]:
+def _worker_start(initializer) -> None:
+    """Every local worker: Ctrl-C (SIGINT, sent to the whole terminal group) and SIGTERM are the
+    parent's to handle; the parent stops the workers itself. Then the caller's initializer."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if initializer is not None:
+        initializer()
+
+
+def _stop(executor) -> None:
+    """Stop a process pool now: its workers are killed (a running episode is not waited for)."""
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.join(5)
+        if process.is_alive():
+            process.kill()
+            process.join()
+
+
+def _local_completed(function, packed, workers: int, initializer,
+                     max_retries: int = 3) -> Iterator[Tuple[int, Any]]:
     if workers <= 1 or len(packed) <= 1:
         for index, task in enumerate(packed):
             yield index, _call(function, task)
         return
-    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(packed)), initializer=initializer)
-    try:
-        yield from pool.imap_unordered(_call_indexed, [(function, i, t) for i, t in enumerate(packed)])
-        pool.close()
-    finally:
-        pool.terminate()  # on an error, Ctrl-C or an early close: stop the running tasks now
-        pool.join()
+    workers = min(workers, len(packed))
+    context = multiprocessing.get_context("spawn")
+    todo = list(range(len(packed)))[::-1]  # a stack: the next task at the end
+    deaths = [0] * len(packed)
+    while todo:
+        executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_start,
+                                       initargs=(initializer,))
+        pending = {}
+        try:
+            def submit() -> None:
+                while todo and len(pending) < workers:  # only as many as run at once
+                    index = todo.pop()
+                    pending[executor.submit(_call, function, packed[index])] = index
+
+            submit()
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                broken = []
+                for future in done:
+                    index = pending.pop(future)
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        broken.append(index)
+                        continue
+                    yield index, result
+                if broken:  # a worker died: every task that was in flight runs again in a new pool
+                    lost = sorted(broken + list(pending.values()))
+                    for index in lost:
+                        deaths[index] += 1
+                        if deaths[index] > max_retries:
+                            raise RuntimeError(f"task {index}: a worker died running it {deaths[index]} "
+                                               f"time(s) (max_retries = {max_retries})")
+                    todo.extend(lost[::-1])
+                    pending.clear()
+                    break
+                submit()
+        finally:
+            _stop(executor)  # on an error, Ctrl-C, SIGTERM or an early close: stop the running tasks now
 
 
 def _ray_completed(function, packed, backend: Backend) -> Iterator[Tuple[int, Any]]:

@@ -29,6 +29,7 @@ from typing import List, Optional
 
 import numpy as np
 
+from hybrid_ctrl.expert import ExpertConfig
 from hybrid_ctrl.scripted import ScriptedGraspConfig
 from learned_prior.config import PolicyConfig, policy_checkpoint, validate_policy  # noqa: F401 (re-exported)
 from plant.config import ConfigError, bounded, check_ranges, load_typed
@@ -41,7 +42,7 @@ from safety_qp.config import SafetyConfig, validate_safety  # noqa: F401 (re-exp
 from safety_qp.limits import load_limits
 from sims import scenario_path
 
-CONTROLLERS = ("scripted", "policy")
+CONTROLLERS = ("scripted", "policy", "expert")
 STATION_TYPES = ("sim", "hardware")
 MAX_DURATION = 600.0  # s, the longest episode a scenario may ask for
 MAX_STEPS = 1_000_000  # simulation steps (duration / station.time_step) one episode may take
@@ -91,8 +92,12 @@ class Scenario:
     # [heavy, hard, slippery]: the demonstrator squeezes as for a heavy, hard, slippery object);
     # empty: the object's labels. The filter's labels are safety.labels_override.
     controller_labels_override: List[str] = field(default_factory=list)
-    # record the re-planning demonstrator's command for each visited state as the trajectory's
-    # q_commanded (hybrid_ctrl.expert; the labels of a DAgger rollout; sim only)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)  # the state-feedback expert's thresholds
+    # s; > 0: the scenario's controller drives until then, the expert (hybrid_ctrl.expert) after,
+    # behind the filter when the scenario has one (sim only)
+    takeover: float = bounded(0.0, 0.0, MAX_DURATION, "s")
+    # record the expert's label for each visited state (its command label_horizon ahead along its
+    # own answer) as the trajectory's q_commanded (the labels of a DAgger rollout; sim only)
     expert_labels: bool = False
     station_type: str = "sim"  # "sim": physics; "hardware": LCM ports of the real hand (or the emulator)
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
@@ -135,8 +140,11 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if scenario.controller_labels_override:
         labels_from_names(scenario.controller_labels_override, source, "controller_labels_override")
     _validate_hardware(scenario, source)
-    if scenario.expert_labels and scenario.station_type != "sim":
-        raise ConfigError(source, "expert_labels", "needs the sim station (the demonstrator reads the object's pose)")
+    for key in ("expert_labels", "takeover"):
+        if getattr(scenario, key) and scenario.station_type != "sim":
+            raise ConfigError(source, key, "needs the sim station (the expert reads the object's pose)")
+    if scenario.controller == "expert" and scenario.takeover > 0:
+        raise ConfigError(source, "takeover", f"the expert already drives (controller: expert), got {scenario.takeover}")
     _validate_scripted(scenario.scripted, source)
     return scenario
 

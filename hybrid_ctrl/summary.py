@@ -23,6 +23,7 @@ from hybrid_ctrl import __version__
 from hybrid_ctrl.controller import ControllerHandles, load_safety_limits, planning_spec
 from hybrid_ctrl.diagram import HybridDiagram
 from hybrid_ctrl.excursions import force_excursions
+from hybrid_ctrl.expert import PHASES
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
 from hybrid_ctrl.success import evaluate_grasp
 from learned_prior.policy import STATUS_HOLDS, STATUS_UPDATES
@@ -33,6 +34,7 @@ from plant.jsonio import write_json_atomic
 from plant.labels import label_names_of
 from plant.meshcat_skin import save_recording
 from plant.objects import ObjectSpec
+from plant.watchdog import reason_names
 from safety_qp.limits import ALL_KEYS, class_key
 from safety_qp.system import STATUS_CLAMPED, STATUS_FALLBACKS, STATUS_SOLVER
 
@@ -184,6 +186,8 @@ def episode_summary(hd: HybridDiagram, context, wall: float) -> dict:
         **safety_summary(scenario, spec, handles, normal_total,
                          hd.log("safety.status", context) if handles.safety is not None else None),
         **policy_summary(scenario, hd.log("policy.status", context) if "policy.status" in hd.logs else None),
+        **driver_summary(scenario, hd.log_times(context),
+                         hd.log("expert.phase", context)[0] if "expert.phase" in hd.logs else None),
     }
     summary.update(_sim_fields(hd, context, normal_total) if hd.emulator is None and hd.station_type == "sim"
                    else _hardware_fields(hd, context))
@@ -191,6 +195,24 @@ def episode_summary(hd: HybridDiagram, context, wall: float) -> dict:
                                                     hd.log_times(context))
     summary["scenario"] = asdict(scenario)
     return summary
+
+
+def driver_summary(scenario: Scenario, times: np.ndarray, phase: Optional[np.ndarray]) -> dict:
+    """Who drove when, and the expert's phases where one ran: ``drivers`` [{controller, from,
+    to}] (s) and ``expert_phases`` [{phase, from}] (the expert's phase changes; with a takeover
+    it watched the other controller's states until ``takeover``)."""
+    end = float(scenario.duration)
+    if scenario.takeover > 0:
+        drivers = [{"controller": scenario.controller, "from": 0.0, "to": float(scenario.takeover)},
+                   {"controller": "expert", "from": float(scenario.takeover), "to": end}]
+    else:
+        drivers = [{"controller": scenario.controller, "from": 0.0, "to": end}]
+    out = {"drivers": drivers}
+    if phase is not None and phase.size:
+        changes = np.flatnonzero(np.diff(phase) != 0) + 1
+        out["expert_phases"] = [{"phase": PHASES[int(phase[k])], "from": float(times[k])}
+                                for k in np.concatenate([[0], changes])]
+    return out
 
 
 def _sim_fields(hd: HybridDiagram, context, normal_total: np.ndarray) -> dict:
@@ -228,6 +250,8 @@ def _hardware_fields(hd: HybridDiagram, context) -> dict:
         "fault_fraction": float(np.mean(fault[0] > 0)) if fault.size else None,
         "commands_published": int(hw.systems["publisher"].num_published),
         "status_received": bool(np.any(fault[0] == 0)) if fault.size else False,
+        # every fault reason seen during the run (plant.watchdog.REASONS), e.g. status_clock: a second sender
+        "fault_reasons": reason_names(np.bitwise_or.reduce(fault[1].astype(np.int64))) if fault.size else [],
         "final_q": q[:, -1].tolist() if q.size else None,
     }
 
@@ -237,7 +261,8 @@ def trajectory(hd: HybridDiagram, context) -> dict:
     (T,16), ``tactile`` (T,3N), ``finger_force`` (T,5); sim only: ``object_pose`` (T,7)
     [qw qx qy qz x y z] and ``unsensed_force`` (T,B) per skinned body. With
     ``scripted.command_noise`` > 0, ``q_commanded`` is the demonstrator's undisturbed command;
-    with ``expert_labels`` the re-planning demonstrator's command for each visited state."""
+    with ``expert_labels`` the expert's label for each visited state; ``q_applied`` (T,16) is
+    always the command the hand got."""
     handles = hd.controller
     forces = part_forces(hd.log(ports.HAND_TACTILE, context).reshape(hd.layout.num_taxels, 3, -1),
                          hd.layout.fingers)
@@ -246,6 +271,7 @@ def trajectory(hd: HybridDiagram, context) -> dict:
         "q_measured": hd.log(ports.HAND_STATE, context)[:16].T,
         "q_commanded": hd.log("controller.label_command" if handles.label_command is not None
                               else ports.HAND_POSITION_COMMANDED, context).T,
+        "q_applied": hd.log(ports.HAND_POSITION_COMMANDED, context).T,  # what the hand got
         "tactile": hd.log(ports.HAND_TACTILE, context).T,
         "finger_force": forces,
     }

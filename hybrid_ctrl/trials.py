@@ -8,11 +8,18 @@ loses the rest of a batch.
 """
 
 import copy
+import hashlib
+import json
+from contextlib import closing
+from pathlib import Path
 from typing import List, Sequence
 
+from tqdm import tqdm
+
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.parallel import Backend, parallel_map
+from hybrid_ctrl.parallel import Backend, as_completed, pack, parallel_map
 from hybrid_ctrl.scenario import Scenario
+from plant.jsonio import strict
 from plant.objects import load_catalog
 
 TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
@@ -46,12 +53,79 @@ def run_trial(task) -> dict:
     return {k: summary.get(k) for k in TRIAL_KEYS}
 
 
+def partial_path(path: Path | str) -> Path:
+    """Where a batch whose report goes to ``path`` keeps its finished trials until the report is
+    written: ``<path>.partial.jsonl``, one finished trial a line."""
+    path = Path(path)
+    return path.with_name(path.name + ".partial.jsonl")
+
+
+def _task_key(task) -> str:
+    """A trial's identity: its scenario (as YAML, seed and object included) and index."""
+    return hashlib.sha256(repr(pack(task)).encode()).hexdigest()[:32]
+
+
+def _read_partial(path: Path) -> dict:
+    """The finished trials of an earlier, interrupted run (``key -> row``); a line cut short by
+    the interrupt, or one that is not a trial, is ignored (that trial runs again)."""
+    done = {}
+    if not path.is_file():
+        return done
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            entry = json.loads(line)
+            done[str(entry["key"])] = dict(entry["row"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return done
+
+
 def run_trials(scenario: Scenario, objects: Sequence[str], trials: int, seed: int, backend: Backend | int = 1,
-               progress: bool = False, desc: str = "trials") -> List[dict]:
+               progress: bool = False, desc: str = "trials", partial: Path | str | None = None) -> List[dict]:
     """Rows of ``trials`` trials per object, in (object, trial) order, run on ``backend`` (a
-    :class:`hybrid_ctrl.parallel.Backend`, or a number of local worker processes)."""
+    :class:`hybrid_ctrl.parallel.Backend`, or a number of local worker processes).
+
+    ``partial``: a file (:func:`partial_path`) that every finished trial is appended to as it
+    finishes; trials it already holds (same scenario, seed, object and index) are taken from it
+    and not run again, so a batch interrupted by Ctrl-C, SIGTERM or a crash resumes where it
+    stopped, with the same rows."""
     tasks = [(trial_scenario(scenario, name, seed), k) for name in objects for k in range(trials)]
-    return parallel_map(run_trial, tasks, backend, progress, desc, "trial")
+    if partial is None:
+        return parallel_map(run_trial, tasks, backend, progress, desc, "trial")
+    partial = Path(partial)
+    keys = [_task_key(task) for task in tasks]
+    done = _read_partial(partial)
+    rows: List = [done.get(key) for key in keys]
+    todo = [i for i, row in enumerate(rows) if row is None]
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="trial",
+              disable=not progress) as bar, open(partial, "a") as log, \
+            closing(as_completed(run_trial, [tasks[i] for i in todo], backend)) as finished:
+        for j, row in finished:
+            index = todo[j]
+            rows[index] = row
+            log.write(json.dumps({"key": keys[index], "row": strict(row)}, allow_nan=False) + "\n")
+            log.flush()
+            bar.update()
+    return rows
+
+
+def finished_in_partial(partial: Path | str) -> int:
+    """How many finished trials ``partial`` holds."""
+    return len(_read_partial(Path(partial)))
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple:
+    """The Wilson score interval of a success rate (95 % at the default ``z``)::
+
+        (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n),  p = successes / trials
+
+    (0, 1) for no trials."""
+    if trials <= 0:
+        return (0.0, 1.0)
+    p, n = successes / trials, float(trials)
+    centre, half = p + z * z / (2 * n), z * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return (max(0.0, (centre - half) / (1 + z * z / n)), min(1.0, (centre + half) / (1 + z * z / n)))
 
 
 def long_excursions(row: dict) -> int:

@@ -55,6 +55,7 @@ import h5py
 import numpy as np
 
 from plant.config import check_name
+from plant.plausibility import first_implausible, load_plausibility
 from plant.jsonio import dumps
 
 FORMAT = "hybrid-ctrl-demos"
@@ -175,9 +176,31 @@ def check_trial(path, tid: str, shapes: Dict[str, tuple], num_taxels: int, array
                                         f"index {first}", tid)
     if np.any(np.diff(arrays["time"]) <= 0):
         raise DemoFormatError(path, "time: not strictly increasing", tid)
+    check_plausible(path, tid, arrays)
     labels = arrays["labels"]
     if not np.all(np.isin(labels, (0.0, 1.0))) or not np.all(labels[0::2] + labels[1::2] == 1):
         raise DemoFormatError(path, f"labels: expected one of each pair {LABEL_NAMES}, got {labels.tolist()}", tid)
+
+
+def check_plausible(path, tid: str, arrays: Dict[str, np.ndarray], bounds=None) -> None:
+    """Refuse finite values no hand measures (``plant/data/plausibility.yaml``): joint angles
+    beyond the limits plus a margin, taxel forces, finger forces, object poses; the error names
+    the trial, the array and the first index."""
+    b = bounds or load_plausibility()
+    checks = (("q_measured", b.q_low, b.q_high, "rad (joint limits + margin)"),
+              ("q_commanded", b.q_low, b.q_high, "rad (joint limits + margin)"),
+              ("tactile", -b.taxel_force_max, b.taxel_force_max, "N per taxel"),
+              ("finger_force", -b.finger_force_max, b.finger_force_max, "N"),
+              ("object_pose", np.r_[np.full(4, -1.001), np.full(3, -b.position_max)],
+               np.r_[np.full(4, 1.001), np.full(3, b.position_max)], "(quaternion, m)"))
+    for name, low, high, unit in checks:
+        hit = first_implausible(arrays[name], low, high)
+        if hit:
+            index, value = hit
+            lo = np.broadcast_to(low, np.shape(arrays[name]))[tuple(index)]
+            hi = np.broadcast_to(high, np.shape(arrays[name]))[tuple(index)]
+            raise DemoFormatError(path, f"{name}: implausible value {value:.4g} at index {index}, outside "
+                                        f"[{lo:.4g}, {hi:.4g}] {unit} ({Path(b.source).name})", tid)
 
 
 # ----------------------------------------------------------------------------- reading

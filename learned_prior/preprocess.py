@@ -23,7 +23,9 @@ Per trial, in the paper's order:
 5. **Target** = the joint vector ``horizon`` = 10 resampled steps ahead: sample k has input
    (tactile[k], q[k], labels) and target q[k + 10]. With ``target_edge="drop"`` the last 10
    samples (no target) are dropped: 320 samples per trial; with ``"hold"`` they target the
-   final posture q[329]: 330 per trial.
+   final posture q[329]: 330 per trial. A trial whose ``target_ahead`` attribute is true (an
+   expert's labels of visited states, :mod:`hybrid_ctrl.expert`: each already the command
+   ``label_horizon`` ahead) takes its target series unshifted: sample k targets target[k].
 6. **Split by trial** 70/30 (seeded permutation of the trials; ``round(0.7 n)`` trials
    train, the rest validate), so no trial has samples in both sets.
 
@@ -142,6 +144,7 @@ def preprocess_trial(trial, cfg: PreprocessConfig = PreprocessConfig()) -> Dict[
         out[name] = resample(time, smooth, cfg.steps)
     out["labels"] = np.asarray(trial.labels, float)
     out["kept"] = np.array([a, b])
+    out["target_ahead"] = bool(getattr(trial, "attrs", {}).get("target_ahead", False))
     return out
 
 
@@ -152,7 +155,9 @@ def make_samples(processed: Sequence[Dict[str, np.ndarray]], trial_index: Sequen
     h = cfg.horizon
     for p, index in zip(processed, trial_index):
         n = len(p["joints"])
-        if cfg.target_edge == "drop":
+        if p.get("target_ahead", False):  # the target series is already the label of each state
+            rows, ahead = np.arange(n), np.arange(n)
+        elif cfg.target_edge == "drop":
             rows, ahead = np.arange(n - h), np.arange(h, n)
         elif cfg.target_edge == "hold":
             rows, ahead = np.arange(n), np.minimum(np.arange(n) + h, n - 1)

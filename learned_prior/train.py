@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import math
 import os
 import random
@@ -82,7 +83,8 @@ from learned_prior.models import STD_FLOOR
 from learned_prior.preprocess import PreprocessConfig, Samples, Split, build_split
 from learned_prior.registry import build_model, load_plugins, make_config, registered
 from plant.config import ConfigError, check_range
-from plant.jsonio import strict
+from plant.jsonio import strict, write_text_atomic
+from plant.plausibility import first_implausible, load_plausibility
 from plant.skin_layout import load_layout, parse_layout
 
 CSV_FIELDS = ("epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds")
@@ -332,11 +334,13 @@ def _restore_rng(state: dict, generator: torch.Generator) -> None:
 
 
 def _write_csv(path: Path, rows: List[dict]) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: row.get(k) for k in CSV_FIELDS})
+    """Write the log atomically (:func:`plant.jsonio.write_text_atomic`)."""
+    handle = io.StringIO(newline="")
+    writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row.get(k) for k in CSV_FIELDS})
+    write_text_atomic(path, handle.getvalue())
 
 
 def _tensorboard(out: Path, enabled: bool):
@@ -347,6 +351,39 @@ def _tensorboard(out: Path, enabled: bool):
     except ImportError:  # the tensorboard package is optional
         return None
     return SummaryWriter(str(out / "tensorboard"))
+
+
+def check_normalization(stats, source: str, bounds=None) -> None:
+    """Refuse normalisation statistics (``model.normalization()``: tactile, joints and target
+    mean and std) that are not finite or that no hand produces (``plant/data/plausibility.yaml``:
+    taxel forces, joint limits plus the margin); :class:`ConfigError` names the statistic, the
+    index and the value (a demonstrations file with tactile values of 1e30 stops here)."""
+    b = bounds or load_plausibility()
+    reach = np.maximum(np.abs(b.q_low), np.abs(b.q_high))
+    span = b.q_high - b.q_low
+    limits = {"tactile_mean": (-b.taxel_force_max, b.taxel_force_max, "N"),
+              "tactile_std": (0.0, b.taxel_force_max, "N"),
+              "joints_mean": (b.q_low, b.q_high, "rad"), "joints_std": (0.0, span, "rad"),
+              "target_mean": (-reach, reach, "rad"), "target_std": (0.0, span, "rad")}
+    for name, (low, high, unit) in limits.items():
+        if name not in stats:
+            continue
+        values = np.asarray(torch.as_tensor(stats[name]).detach().cpu().double())
+        hit = first_implausible(values, low, high)
+        if hit:
+            index, value = hit
+            lo = np.broadcast_to(low, values.shape)[tuple(index)]
+            hi = np.broadcast_to(high, values.shape)[tuple(index)]
+            raise ConfigError(source, f"normalization.{name}{index}",
+                              f"{value:.4g} is not finite or outside [{lo:.4g}, {hi:.4g}] {unit} "
+                              f"({Path(b.source).name}); the training data hold implausible values")
+
+
+def _data_statistics(data) -> dict:
+    """Mean and std of the training tensors, as a model's normalisation would take them (any
+    registered model, whether or not it keeps a normalisation of its own)."""
+    return {f"{name}_{stat}": getattr(getattr(data, name).double(), stat)(0)
+            for name in ("tactile", "joints", "target") for stat in ("mean", "std")}
 
 
 def initial_model(cfg: TrainConfig, layout) -> Tuple[torch.nn.Module, TrainConfig]:
@@ -401,6 +438,8 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
         check_model_fits(cfg, layout, device)
         model = build_model(cfg.model, layout, cfg.use_labels, **cfg.model_overrides)
         model.set_normalization(train_set.tactile.cpu(), train_set.joints.cpu(), train_set.target.cpu())
+    check_normalization(_data_statistics(train_set) if not cfg.init_from or not hasattr(model, "normalization")
+                        else model.normalization(), str(cfg.init_from or cfg.data or "training data"))
     model.to(device)
     loss_of = _Loss(train_set.target)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)

@@ -10,6 +10,7 @@ count, seed): draw k of class c uses the generator seeded with ``[seed, index of
 adding classes or objects never changes the others.
 """
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
@@ -17,9 +18,10 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 import yaml
 
-from plant.config import ConfigError, load_typed
+from plant.config import ConfigError, brief, load_typed
 from plant.labels import CLASS_KEYS, LABEL_PAIRS, labels_from_names
 from plant.objects import RANGES, SHAPES, Catalog, ObjectSpec
+from plant.plausibility import LabelContradictionWarning, interval_contradictions
 
 FAMILIES_PATH = Path(__file__).resolve().parent / "data" / "families.yaml"
 PROPERTIES = (("mass",), ("hydroelastic_modulus", "point_stiffness"), ("friction",))  # set by each label pair
@@ -85,7 +87,7 @@ class FamiliesFile:
 def _check_interval(interval, source: str, key: str, low: float, high: float) -> tuple:
     if len(interval) != 2 or not (low <= interval[0] <= interval[1] <= high):
         raise ConfigError(source, key, f"expected [low, high] with {low:g} <= low <= high <= {high:g}, "
-                                       f"got {interval!r}")
+                                       f"got {brief(interval)}")
     return float(interval[0]), float(interval[1])
 
 
@@ -94,7 +96,11 @@ def _check(doc: FamiliesFile, source: str) -> FamiliesFile:
         for label in pair:
             for name in names:
                 low, high, _ = RANGES[name]
-                _check_interval(getattr(getattr(doc, label), name), source, f"{label}.{name}", low, high)
+                interval = _check_interval(getattr(getattr(doc, label), name), source, f"{label}.{name}", low, high)
+                problem = interval_contradictions(label, name, interval)
+                if problem:
+                    warnings.warn(f"{source}: the label contradicts the physics: {problem}",
+                                  LabelContradictionWarning, stacklevel=3)
     if not doc.shapes:
         raise ConfigError(source, "shapes", "missing")
     low, high, _ = RANGES["dims"]

@@ -21,7 +21,6 @@ Fault injection (:class:`FaultWindow`, times in the emulator's clock): ``drop_st
 from dataclasses import dataclass, field
 from typing import List, Sequence
 
-from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
@@ -35,6 +34,7 @@ from plant.lcm_systems import (
     GatedLcmPublisher,
     SkinFrameEncoder,
     TolerantCommand,
+    open_lcm,
 )
 from plant.lcm_tactile import lcmt_skin_frame
 from plant.station import StationConfig, build_sim_station
@@ -104,7 +104,7 @@ def add_hardware_emulator(builder: DiagramBuilder, station, config: HardwareConf
     config.validate()
     emulator = (emulator or EmulatorConfig()).validate()
     order = joint_order(config.driver_joint_order)
-    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
+    lcm = lcm if lcm is not None else open_lcm(config.lcm_url)
     layout = station.layout
     builder.AddNamedSystem("emulator_lcm", LcmInterfaceSystem(lcm))
     sim = builder.AddNamedSystem("sim_station", station.diagram)
@@ -148,7 +148,7 @@ def build_hardware_emulator(station=None, config: HardwareConfig | None = None, 
     config = config or HardwareConfig()
     if station is None:
         station = build_sim_station(station_config or StationConfig())
-    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
+    lcm = lcm if lcm is not None else open_lcm(config.lcm_url)
     builder = DiagramBuilder()
     systems = add_hardware_emulator(builder, station, config, lcm, emulator)
     sim = systems["station"]
@@ -184,7 +184,7 @@ def build_loopback(command_source, config: HardwareConfig | None = None, station
     before the build; its result is kept as ``Loopback.extra``."""
 
     config = config or HardwareConfig()
-    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
+    lcm = lcm if lcm is not None else open_lcm(config.lcm_url)
     emu = build_hardware_emulator(station, config, lcm, emulator, station_config)
     hardware = build_hardware_station(config, lcm=lcm, layout=emu.station.layout)
     builder = DiagramBuilder()

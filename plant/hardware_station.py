@@ -38,7 +38,6 @@ from typing import Optional
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
-from pydrake.lcm import DrakeLcm
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
@@ -55,6 +54,7 @@ from plant.lcm_systems import (
     AllegroCommandEncoder,
     AllegroStatusDecoder,
     GatedLcmPublisher,
+    open_lcm,
     SkinFrameDecoder,
     TolerantSkinFrame,
     TolerantStatus,
@@ -62,7 +62,7 @@ from plant.lcm_systems import (
 )
 from plant.skin_layout import load_layout
 from plant.station import hand_root_pose
-from plant.watchdog import HardwareWatchdog, SafeHold, StreamLimits
+from plant.watchdog import ChannelClock, HardwareWatchdog, SafeHold, StreamLimits
 
 
 @dataclass
@@ -202,11 +202,11 @@ def add_hardware_station(builder: DiagramBuilder, config: HardwareConfig, layout
                          meshcat=None) -> HardwareStation:
     """Add the hardware station's systems to ``builder``; ports are not exported (the
     returned ``systems`` name them). ``layout`` has ``name``, ``num_taxels``, ``fingerprint``
-    (a :class:`plant.skin_layout.SkinLayout`). ``lcm`` defaults to ``DrakeLcm(config.lcm_url)``;
+    (a :class:`plant.skin_layout.SkinLayout`). ``lcm`` defaults to ``open_lcm(config.lcm_url)``;
     an ``LcmInterfaceSystem`` polling it is added either way."""
     config.validate()
     order = joint_order(config.driver_joint_order)
-    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
+    lcm = lcm if lcm is not None else open_lcm(config.lcm_url)
     builder.AddNamedSystem("hardware_lcm", LcmInterfaceSystem(lcm))
     scene_graph = None
     if meshcat is not None:
@@ -217,7 +217,8 @@ def add_hardware_station(builder: DiagramBuilder, config: HardwareConfig, layout
 
     status_sub = builder.AddNamedSystem(
         "status_subscriber", LcmSubscriberSystem.Make(config.status_channel, TolerantStatus, lcm))
-    status = builder.AddNamedSystem("status_decoder", AllegroStatusDecoder(order, q0))
+    status = builder.AddNamedSystem("status_decoder",
+                                    AllegroStatusDecoder(order, q0, indexing.lower, indexing.upper))
     builder.Connect(status_sub.get_output_port(), status.get_input_port())
     tactile_sub = builder.AddNamedSystem(
         "tactile_subscriber", LcmSubscriberSystem.Make(config.tactile_channel, TolerantSkinFrame, lcm))
@@ -227,9 +228,14 @@ def add_hardware_station(builder: DiagramBuilder, config: HardwareConfig, layout
 
     watchdog = builder.AddNamedSystem("watchdog", HardwareWatchdog(
         config.status_limits(), config.tactile_limits(),
-        config.watchdog_period or config.status_period, config.watch_tactile))
+        config.watchdog_period or config.status_period, config.watch_tactile, watch_clocks=True))
     builder.Connect(status.GetOutputPort("stamp"), watchdog.GetInputPort("status_stamp"))
     builder.Connect(tactile.GetOutputPort("stamp"), watchdog.GetInputPort("tactile_stamp"))
+    clocks = {}
+    for stream, channel in (("status", config.status_channel), ("tactile", config.tactile_channel)):
+        clocks[stream] = builder.AddNamedSystem(f"{stream}_clock", ChannelClock(
+            lcm, channel, config.watchdog_period or config.status_period))
+        builder.Connect(clocks[stream].get_output_port(), watchdog.GetInputPort(f"{stream}_clock"))
 
     hold = builder.AddNamedSystem("safe_hold", SafeHold(
         indexing.lower, indexing.upper, q0, config.publish_period, config.publish_offset / 2))
@@ -248,7 +254,8 @@ def add_hardware_station(builder: DiagramBuilder, config: HardwareConfig, layout
 
     systems = dict(status_subscriber=status_sub, status=status, tactile_subscriber=tactile_sub,
                    tactile=tactile, watchdog=watchdog, hold=hold, encoder=encoder,
-                   publisher=publisher, jitter=jitter)
+                   publisher=publisher, jitter=jitter, status_clock=clocks["status"],
+                   tactile_clock=clocks["tactile"])
     return HardwareStation(None, plant, indexing, order, layout, config, lcm, systems)
 
 

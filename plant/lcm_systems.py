@@ -3,9 +3,11 @@
 Every *decoder* outputs a ``stamp`` vector ``[received, utime_s, valid]``: ``received`` 1 once
 any message arrived, ``utime_s`` the message's ``utime`` in seconds, ``valid`` 1 when the
 latest message decoded, matches what the receiver expects (16 joints; the skin layout's
-fingerprint and taxel count) and holds only finite numbers (a NaN or inf in any field makes
-the message invalid: a fault of its stream, as a stale one is). The watchdog
-(:mod:`plant.watchdog`) reads only stamps.
+fingerprint and taxel count) and holds only finite, physically plausible numbers (a NaN or
+inf in any field, a joint angle outside the hand's limits by more than
+:data:`JOINT_MARGIN`, a joint speed over :data:`MAX_JOINT_SPEED` or a taxel force over
+:data:`MAX_TAXEL_FORCE` makes the message invalid: a fault of its stream, as a stale one is,
+and its values are never passed on). The watchdog (:mod:`plant.watchdog`) reads only stamps.
 
 Joint vectors on the project side are in project order; messages are in the driver's order
 (:class:`plant.joint_order.JointOrder`).
@@ -20,16 +22,77 @@ from drake import lcmt_allegro_command, lcmt_allegro_status
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from plant.allegro_figures import NUM_JOINTS
+from plant.allegro_figures import NUM_JOINTS, REVOLUTE_JOINTS
+from plant.config import ConfigError
 from plant.joint_order import JointOrder
 from plant.lcm_tactile import fast_copy, lcmt_skin_frame, make_skin_frame, tolerant
+from plant.plausibility import load_plausibility
 
 STAMP_SIZE = 3
+# Plausibility bounds on what a sender reports, from the shipped plant/data/plausibility.yaml
+# (plant.plausibility: one table for the hardware ports and the datasets). Joint angles: the
+# figures' limits (plant.allegro_figures) widened by the file's joint margin, measured and
+# commanded alike; joint speeds and taxel forces (per axis): the file's maxima.
+_BOUNDS = load_plausibility()
+JOINT_MARGIN = float(np.max(np.array([j.lower for j in REVOLUTE_JOINTS]) - _BOUNDS.q_low))  # rad
+MAX_JOINT_SPEED = _BOUNDS.joint_speed_max  # rad/s
+MAX_TAXEL_FORCE = _BOUNDS.taxel_force_max  # N, per axis
+JOINT_LOWER = np.array([j.lower for j in REVOLUTE_JOINTS])
+JOINT_UPPER = np.array([j.upper for j in REVOLUTE_JOINTS])
 TolerantStatus = tolerant(lcmt_allegro_status)
 TolerantCommand = tolerant(lcmt_allegro_command)
 TolerantSkinFrame = tolerant(lcmt_skin_frame)
 AllegroStatus = fast_copy(lcmt_allegro_status)  # what the encoders make (cheap to copy)
 AllegroCommand = fast_copy(lcmt_allegro_command)
+
+
+LCM_PROVIDERS = ("udpm", "mpudpm", "memq", "file", "tcpq")
+
+
+class LcmUrlError(ConfigError):
+    """An LCM URL that does not open (no such provider, a bad address): a configuration error
+    (the command line exits 2 with one line)."""
+
+    def __init__(self, url: str, message: str):
+        super().__init__("hardware.lcm_url", "", f"{url!r} {message}")
+
+
+def open_lcm(url: str):
+    """``DrakeLcm(url)``, once the URL is known to open. DrakeLcm takes a URL it cannot open
+    without an exception (it prints to stderr and then sends nothing), so a dead link would look
+    like a quiet hand; this raises :class:`LcmUrlError` instead. The check opens the URL once
+    with the ``lcm`` Python module where it is installed (its C library's message silenced),
+    else checks the provider name."""
+    from pydrake.lcm import DrakeLcm
+
+    url = str(url)
+    provider = url.split("://", 1)[0] if "://" in url else ""
+    if provider not in LCM_PROVIDERS:
+        raise LcmUrlError(url, "does not open: the provider must be one of "
+                               f"{', '.join(p + '://' for p in LCM_PROVIDERS)}")
+    try:
+        import lcm as lcm_module
+    except ImportError:
+        lcm_module = None
+    if lcm_module is not None:
+        import os
+        import sys
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 2)
+                try:
+                    probe = lcm_module.LCM(url)
+                except (RuntimeError, OSError, IOError) as error:
+                    probe = error
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if isinstance(probe, Exception):
+            raise LcmUrlError(url, "does not open (check the address and port)")
+        del probe
+    return DrakeLcm(url)
 
 
 def _utime(context) -> int:
@@ -40,15 +103,35 @@ def _ok(msg) -> bool:
     return getattr(msg, "decode_error", None) is None
 
 
+def plausible_angles(q, lower, upper, margin: float = JOINT_MARGIN) -> bool:
+    """Finite, and within ``[lower - margin, upper + margin]`` (arrays in one joint order)."""
+    q = np.asarray(q, dtype=float)
+    return bool(np.isfinite(q).all() and np.all(q >= lower - margin) and np.all(q <= upper + margin))
+
+
+def plausible_speeds(v, limit: float = MAX_JOINT_SPEED) -> bool:
+    v = np.asarray(v, dtype=float)
+    return bool(np.isfinite(v).all() and np.all(np.abs(v) <= limit))
+
+
+def plausible_forces(values, limit: float = MAX_TAXEL_FORCE) -> bool:
+    f = np.asarray(values, dtype=float)
+    return bool(np.isfinite(f).all() and np.all(np.abs(f) <= limit))
+
+
 class AllegroStatusDecoder(LeafSystem):
     """``lcmt_allegro_status`` -> ``state`` (32: q then v), ``position_commanded_measured``
     (16, what the driver reports it is tracking) and ``stamp``. Before the first valid
-    message, q = ``q_default`` and v = 0."""
+    message, q = ``q_default`` and v = 0. ``lower``/``upper`` (project order; default the
+    hand's figures) bound the plausible angles (module docstring)."""
 
-    def __init__(self, order: JointOrder, q_default):
+    def __init__(self, order: JointOrder, q_default, lower=None, upper=None):
         super().__init__()
         self._order = order
         self._q0 = np.asarray(q_default, dtype=float).copy()
+        # bounds in the driver's order, as the message holds them
+        self._lower = order.to_driver(JOINT_LOWER if lower is None else np.asarray(lower, float))
+        self._upper = order.to_driver(JOINT_UPPER if upper is None else np.asarray(upper, float))
         self._msg = self.DeclareAbstractInputPort("lcmt_allegro_status",
                                                   AbstractValue.Make(TolerantStatus()))
         self.DeclareVectorOutputPort("state", 2 * NUM_JOINTS, self._state)
@@ -60,9 +143,9 @@ class AllegroStatusDecoder(LeafSystem):
                 and len(msg.joint_position_measured) == NUM_JOINTS
                 and len(msg.joint_velocity_estimated) == NUM_JOINTS
                 and len(msg.joint_position_commanded) == NUM_JOINTS
-                and bool(np.isfinite(msg.joint_position_measured).all())
-                and bool(np.isfinite(msg.joint_velocity_estimated).all())
-                and bool(np.isfinite(msg.joint_position_commanded).all()))
+                and plausible_angles(msg.joint_position_measured, self._lower, self._upper)
+                and plausible_speeds(msg.joint_velocity_estimated)
+                and plausible_angles(msg.joint_position_commanded, self._lower, self._upper))
 
     def _state(self, context, output):
         msg = self._msg.Eval(context)
@@ -159,8 +242,9 @@ class AllegroCommandDecoder(LeafSystem):
 
 class SkinFrameDecoder(LeafSystem):
     """``lcmt_skin_frame`` -> ``tactile`` (3N) and ``stamp``. A frame whose layout fingerprint
-    or taxel count differs from the expected layout, that holds a non-finite force, or that did
-    not decode, gives zeros and ``valid`` = 0: never a mis-shaped, mis-ordered or NaN vector."""
+    or taxel count differs from the expected layout, that holds a non-finite or implausible
+    force (over :data:`MAX_TAXEL_FORCE`), or that did not decode, gives zeros and ``valid`` = 0:
+    never a mis-shaped, mis-ordered, NaN or impossible vector."""
 
     def __init__(self, num_taxels: int, fingerprint: str):
         super().__init__()
@@ -173,7 +257,7 @@ class SkinFrameDecoder(LeafSystem):
     def _valid(self, msg) -> bool:
         return (_ok(msg) and msg.layout_fingerprint == self._fingerprint
                 and msg.num_taxels == self._n and np.size(msg.force) == 3 * self._n
-                and bool(np.isfinite(msg.values()).all()))
+                and plausible_forces(msg.values()))
 
     def _calc(self, context, output):
         msg = self._msg.Eval(context)

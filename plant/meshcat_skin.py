@@ -33,6 +33,8 @@ from pydrake.geometry import (
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
+from plant.jsonio import write_text_atomic
+
 TAXEL_PREFIX = "/drake/taxels"
 # In front of the fingertips, off to the side and low, looking up at the pads (hand root at
 # (0, 0, 0.13), fingers along +x to x = 0.23, pads facing the desk at z = 0).
@@ -219,12 +221,10 @@ def start_recording(meshcat: Meshcat, frames_per_second: float = 64.0,
 
 
 def save_recording(meshcat: Meshcat, path) -> Path:
-    """Publish the recording and write a self-contained HTML page that replays it offline."""
+    """Publish the recording and write a self-contained HTML page that replays it offline
+    (atomically: a full disk leaves no truncated page, :func:`plant.jsonio.write_text_atomic`)."""
     meshcat.PublishRecording()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml(), encoding="utf-8")
-    return path
+    return write_text_atomic(path, meshcat.StaticHtml())
 
 
 __all__ = ["TaxelStyle", "TaxelVisualizer", "MeshcatParts", "add_meshcat", "start_meshcat",

@@ -20,6 +20,7 @@ Shapes: ``cylinder`` (radius, length; lies across the hand, axis along world y),
 """
 
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
@@ -41,6 +42,7 @@ from pydrake.multibody.tree import CalcSpatialInertia
 
 from plant.config import ConfigError, check_name, check_range, load_typed
 from plant.labels import LABEL_NAMES, LABEL_PAIRS, label_class, labels_from_names  # noqa: F401 (re-exported)
+from plant.plausibility import LabelContradictionWarning, label_contradictions
 
 CATALOG_PATH = Path(__file__).resolve().parent / "data" / "objects.yaml"
 SHAPES = {"cylinder": ("radius", "length"), "box": ("size",), "sphere": ("radius",), "ellipsoid": ("semi_axes",)}
@@ -186,13 +188,19 @@ def _spec_of(name: str, entry: ObjectEntry, source: str) -> ObjectSpec:
         raise ConfigError(source, f"{key}.colour", f"expected [r, g, b, a], got {entry.colour!r}")
     colour = tuple(check_range(c, 0.0, 1.0, source, f"{key}.colour[{i}]") for i, c in enumerate(entry.colour))
     low, high, unit = RANGES["dissipation"]
-    return ObjectSpec(
+    spec = ObjectSpec(
         name=name, set=entry.set, labels=labels, shape=entry.shape.type, dims=dims,
         mass=_number(entry, "mass", source, key), friction=_number(entry, "friction", source, key),
         hydroelastic_modulus=_number(entry, "hydroelastic_modulus", source, key),
         point_stiffness=_number(entry, "point_stiffness", source, key),
         dissipation=check_range(entry.dissipation, low, high, source, f"{key}.dissipation", unit),
         colour=colour, description=entry.description)
+    physics = {"mass": spec.mass, "friction": spec.friction, "hydroelastic_modulus": spec.hydroelastic_modulus,
+               "point_stiffness": spec.point_stiffness}
+    for problem in label_contradictions(spec.labels, physics):
+        warnings.warn(f"{source}: {key}: the label contradicts the physics: {problem}",
+                      LabelContradictionWarning, stacklevel=3)
+    return spec
 
 
 @dataclass

@@ -24,7 +24,7 @@ from typing import Dict, Mapping, Optional, Sequence
 import numpy as np
 import yaml
 
-from plant.config import ConfigError, parse_typed, read_yaml
+from plant.config import ConfigError, brief, parse_typed, read_yaml
 
 LIMITS_PATH = Path(__file__).resolve().parent / "data" / "limits.yaml"
 LABEL_NAMES = ("light", "heavy", "hard", "soft", "non_slippery", "slippery")
@@ -134,7 +134,7 @@ class LimitsFile:
 def _number(value, source: str, key: str, positive: bool) -> float:
     if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
         kind = "a positive number" if positive else "a non-negative number"
-        raise ConfigError(source, key, f"expected {kind}, got {value!r}")
+        raise ConfigError(source, key, f"expected {kind}, got {brief(value)}")
     return float(value)
 
 
@@ -154,7 +154,7 @@ def _plain_numbers(doc, source: str) -> None:
     for key, value in values:
         if isinstance(value, str):
             kind = "a non-negative number" if key.rsplit(".", 1)[-1] in _NON_NEGATIVE else "a positive number"
-            raise ConfigError(source, key, f"expected {kind}, got {value!r}")
+            raise ConfigError(source, key, f"expected {kind}, got {brief(value)}")
 
 
 def _fields(entry: RowEntry, source: str, key: str) -> Dict[str, float]:
@@ -165,7 +165,7 @@ def _fields(entry: RowEntry, source: str, key: str) -> Dict[str, float]:
             continue
         out[name] = _number(value, source, f"{key}.{name}", positive=name not in _NON_NEGATIVE)
         if name == "free_finger_ramp" and out[name] > 1.0:
-            raise ConfigError(source, f"{key}.{name}", f"expected a fraction in [0, 1] of total_max, got {value!r}")
+            raise ConfigError(source, f"{key}.{name}", f"expected a fraction in [0, 1] of total_max, got {brief(value)}")
     return out
 
 

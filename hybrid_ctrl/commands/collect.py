@@ -25,7 +25,7 @@ from learned_prior.preprocess import build_split, describe_split
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("collect", help="record scripted demonstrations (HDF5)")
     p.add_argument("--objects", default="train", help="train | untrained | all | comma-separated names")
-    p.add_argument("--controller", default="scripted", choices=CONTROLLERS,
+    p.add_argument("--controller", default="expert", choices=CONTROLLERS,
                    help="who drives the hand (default: the scripted demonstrator, whatever the scenario says)")
     p.add_argument("--trials", type=integer(1, DRAW_STRIDE), default=10, help="successful trials per object")
     p.add_argument("--out", type=output_file((".h5", ".hdf5")), default=Path("demos.h5"))

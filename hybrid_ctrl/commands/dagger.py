@@ -10,6 +10,7 @@ retrains on everything (``hybrid_ctrl.demos.dagger``). The same command resumes 
 last round's ``policy.pt`` is the checkpoint to use (``--checkpoint`` / ``policy.checkpoint``).
 """
 
+import sys
 from pathlib import Path
 
 from hybrid_ctrl.cli_args import add_backend_args, backend_from_args, integer, number
@@ -56,7 +57,12 @@ def run(args) -> int:
                        extra_data=list(args.extra_data),
                        model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
                        workers=args.workers or 1, backend=backend_from_args(args), progress=args.progress)
-    summary = dagger(cfg)
+    try:
+        summary = dagger(cfg)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {args.out} keeps every finished step (demonstrations, training epochs, "
+              f"evaluated trials); run the same command again to resume", file=sys.stderr)
+        return 130
     for row in summary["rounds"]:
         print(f"round {row['round']}: success {row['success_rate']:.3f}, peak / limit mean "
               f"{row['peak_ratio_mean']:.2f} median {row['peak_ratio_median']:.2f}, clamped "

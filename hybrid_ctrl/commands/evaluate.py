@@ -7,7 +7,8 @@ from hybrid_ctrl.scenario import CONTROLLERS
 
 def _run(args) -> int:
     scenario, objects, backend = cli_args.batch_from_args(args)
-    report = evaluate(scenario, objects, args.trials, args.seed, progress=not args.no_progress, backend=backend)
+    report = evaluate(scenario, objects, args.trials, args.seed, progress=not args.no_progress, backend=backend,
+                      report_path=args.json)
     write_report(report, args.json)
     print(format_table(report))
     if args.json:
@@ -19,6 +20,8 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="N randomised trials per object; per-object and overall success")
     p.add_argument("--controller", default=None, choices=CONTROLLERS, help="default: the scenario's")
     cli_args.add_policy_args(p)
+    p.add_argument("--takeover", type=cli_args.number(0.0, 600.0),
+                   default=None, help="s: the scenario's controller drives until then, the expert after")
     p.add_argument("--objects", default="train", help="train, untrained, all or NAME,NAME,...")
     p.add_argument("--trials", type=cli_args.integer(1), default=10)
     p.add_argument("--seed", type=cli_args.integer(0, 2**32 - 1), default=0)

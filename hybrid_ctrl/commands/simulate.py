@@ -26,6 +26,8 @@ def _print_summary(summary: dict, out: Path) -> None:
 def verdict(summary: dict) -> str:
     """One line a person reads first: success, the peak total against the class limit, clamping."""
     ok = {True: "success", False: "failed"}.get(summary.get("success"), "no success verdict (hardware)")
+    if summary.get("status_received") is False:  # a hardware run whose station never heard the hand
+        ok = f"failed: no hand answered on {summary.get('lcm_url')}"
     peak, limit = summary["peak_total_normal_force"], summary["safety_total_limit"]
     clamped = summary.get("safety_clamped_fraction")
     filtered = (f"the filter clamped {100 * clamped:.0f} % of ticks" if clamped is not None
@@ -45,7 +47,7 @@ def _run(scenario, trial: int, force: bool) -> int:
     summary = run_episode(scenario, out, trial=trial, meshcat=meshcat)
     _print_summary(summary, out)
     print(verdict(summary))
-    return 0
+    return 1 if summary.get("status_received") is False else 0
 
 
 def _cmd_simulate(args) -> int:

@@ -40,6 +40,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_ctrl import __version__
+from hybrid_ctrl.controller import labels_ahead
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.parallel import Backend, as_completed
 from hybrid_ctrl.scenario import load_scenario, validate
@@ -70,7 +71,7 @@ class CollectConfig:
     workers: int = 1  # local processes, when no backend is given
     backend: Optional[Backend] = None  # where the slots run (default: ``workers`` local processes)
     scenario: Optional[str] = None
-    controller: Optional[str] = "scripted"  # replaces the scenario's controller (None: keep it)
+    controller: Optional[str] = "expert"  # replaces the scenario's controller (None: keep it)
     catalog: Optional[str] = None
     seed: int = 0
     duration: float = 17.0
@@ -144,7 +145,9 @@ def run_slot(scenario, obj: str, k: int, max_attempts: int, keep_failed: bool,
         attrs = {key: (np.nan if summary.get(key) is None else summary[key]) for key in SUMMARY_ATTRS}
         attrs.update(object=obj, label_class=summary["label_class"], trial=k, attempt=attempt, draw=draw,
                      seed=scenario.randomization.seed, version=__version__, source="sim:" + scenario.controller,
-                     scenario=json.dumps(asdict(scenario)))
+                     scenario=json.dumps(asdict(scenario)),
+                     # q_commanded is the expert's label, already label_horizon ahead: no target shift
+                     target_ahead=labels_ahead(scenario))
         last = (summary, attrs)
         if summary["success"]:
             return {"trial": trial_from_summary(trial_id(obj, k), summary, attrs), "episodes": attempt + 1}

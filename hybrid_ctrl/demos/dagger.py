@@ -1,10 +1,10 @@
 """DAgger for the hybrid controller: train the policy on the states it reaches behind the filter.
 
-Dataset aggregation (Ross, Gordon & Bagnell 2011) with the privileged demonstrator as the
-expert. Round 0 records scripted demonstrations (with DART noise on the command) and trains
-the first policy on them; round r >= 1 rolls the policy of round r - 1 out *behind the safety
-filter*, records the states it visits with the command the re-planning demonstrator
-(:mod:`hybrid_ctrl.expert`) gives for each of them as the label, pools every round's data (and
+Dataset aggregation (Ross, Gordon & Bagnell 2011) with the privileged state-feedback expert
+(:mod:`hybrid_ctrl.expert`). Round 0 records the expert driving (with DART noise on its
+command) and trains the first policy on them; round r >= 1 rolls the policy of round r - 1 out
+*behind the safety filter*, records the states it visits with the expert's label for each of
+them (one function of the state: the demonstrations' labels come from the same controller), pools every round's data (and
 ``extra_data``) and trains the next policy on all of it. With ``init_policy`` a trained
 checkpoint is round 0's policy (no demonstrations) and every later round fine-tunes it instead
 of training from scratch. Each round draws fresh objects per label class from the
@@ -21,6 +21,7 @@ ticks the filter clamped and the long excursions.
 
 import copy
 import json
+import os
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from pydrake.common.yaml import yaml_dump_typed
 from hybrid_ctrl.demos.collect import CollectConfig, collect
 from hybrid_ctrl.parallel import Backend
 from hybrid_ctrl.scenario import Scenario, load_scenario, validate
-from hybrid_ctrl.trials import long_excursions, mean_present, median_present, run_trials
+from hybrid_ctrl.trials import long_excursions, mean_present, median_present, partial_path, run_trials
 from learned_prior.preprocess import PreprocessConfig
 from learned_prior.train import TrainConfig, train
 from plant.config import ConfigError
@@ -78,6 +79,13 @@ class DaggerConfig:
     progress: bool = True
 
 
+class DaggerError(ConfigError):
+    """A DAgger run that cannot go on (e.g. no demonstration succeeded): one line, exit 2."""
+
+    def __init__(self, message: str):
+        super().__init__("dagger", "", message)
+
+
 def round_dir(cfg: DaggerConfig, r: int) -> Path:
     return Path(cfg.out) / f"round_{r}"
 
@@ -109,8 +117,8 @@ def _write_catalog(path: Path, catalog: Catalog, header: str) -> Path:
 
 
 def round_scenario(cfg: DaggerConfig, r: int, catalog: Path) -> Scenario:
-    """Round ``r``'s scenario: the scripted demonstrator with DART noise (r = 0) or the previous
-    round's policy (r >= 1), behind the filter, labelled by the re-planning demonstrator."""
+    """Round ``r``'s scenario: the expert with DART noise (r = 0) or the previous round's policy
+    (r >= 1), behind the filter, labelled by the expert (:mod:`hybrid_ctrl.expert`)."""
     scenario = copy.deepcopy(load_scenario(cfg.scenario, check=False))
     scenario.station.catalog = str(catalog)
     scenario.station.object = load_catalog(catalog).names()[0]
@@ -119,7 +127,7 @@ def round_scenario(cfg: DaggerConfig, r: int, catalog: Path) -> Scenario:
     scenario.duration = cfg.duration
     scenario.recording = scenario.meshcat = False
     if r == 0:
-        scenario.controller = "scripted"
+        scenario.controller = "expert"
         scenario.scripted.command_noise = cfg.demo_noise
     else:
         scenario.controller = "policy"
@@ -141,10 +149,20 @@ def _collect_round(cfg: DaggerConfig, r: int) -> Optional[Path]:
     if not scenario_file.is_file():
         write_text_atomic(scenario_file, yaml_dump_typed(round_scenario(cfg, r, catalog)))
     data = here / "data.h5"
-    collect(CollectConfig(out=data, objects="all", trials=cfg.demo_trials if r == 0 else 1, workers=cfg.workers,
-                          backend=cfg.backend, scenario=str(scenario_file), controller=None,  # the round's own
-                          catalog=str(catalog), seed=cfg.seed + r, duration=cfg.duration,
-                          max_attempts=3 if r == 0 else 1, keep_failed=r > 0, progress=cfg.progress))
+    result = collect(CollectConfig(out=data, objects="all", trials=cfg.demo_trials if r == 0 else 1,
+                                   workers=cfg.workers, backend=cfg.backend, scenario=str(scenario_file),
+                                   controller=None,  # the round's own
+                                   catalog=str(catalog), seed=cfg.seed + r, duration=cfg.duration,
+                                   max_attempts=3 if r == 0 else 1, keep_failed=r > 0, progress=cfg.progress))
+    stored = len(result.done_before) + len(result.collected)
+    if stored == 0 and not cfg.extra_data:
+        slots = len(result.failed)
+        raise DaggerError(
+            f"round {r}: no demonstration succeeded ({slots} slot(s), {result.episodes} episode(s)), so there "
+            f"is nothing to train on; DAgger needs at least one successful demonstration: give more attempts "
+            f"(--demo-trials), a longer --duration (episodes of {cfg.duration:g} s), less --demo-noise "
+            f"({cfg.demo_noise:g} rad), other objects (--catalog-objects, --families), or start from a "
+            f"trained policy (--init-policy) or demonstration files (--extra-data)")
     return data
 
 
@@ -154,7 +172,7 @@ def _train_round(cfg: DaggerConfig, r: int) -> Path:
     if policy.is_file():
         return policy
     if r == 0 and cfg.init_policy:
-        shutil.copyfile(cfg.init_policy, policy)
+        _copy_atomic(Path(cfg.init_policy), policy)
         return policy
     first = 1 if cfg.init_policy else 0
     data = [str(p) for p in cfg.extra_data] + [str(round_dir(cfg, k) / "data.h5") for k in range(first, r + 1)]
@@ -165,8 +183,16 @@ def _train_round(cfg: DaggerConfig, r: int) -> Path:
                       tensorboard=False, model_overrides={"residual": cfg.residual},
                       preprocess=PreprocessConfig(seed=cfg.seed + r, target_source="q_commanded",
                                                   train_fraction=cfg.train_fraction)))
-    shutil.copyfile(here / "train" / "best.pt", policy)
+    _copy_atomic(here / "train" / "best.pt", policy)
     return policy
+
+
+def _copy_atomic(source: Path, target: Path) -> None:
+    """Copy under a temporary name, then rename: an interrupt never leaves a partial ``target``
+    (which a rerun would take for a finished step)."""
+    tmp = target.with_name(f".{target.name}.tmp")
+    shutil.copyfile(source, tmp)
+    os.replace(tmp, target)
 
 
 def _evaluate_round(cfg: DaggerConfig, r: int, eval_catalog: Path) -> dict:
@@ -177,7 +203,7 @@ def _evaluate_round(cfg: DaggerConfig, r: int, eval_catalog: Path) -> dict:
     scenario.expert_labels = False
     objects = load_catalog(eval_catalog).names()
     rows = run_trials(scenario, objects, 1, cfg.eval_seed, cfg.backend or cfg.workers, cfg.progress,
-                      f"evaluate round {r}")
+                      f"evaluate round {r}", partial=partial_path(path))  # an interrupted evaluation resumes
     report = {"round": r, "policy": scenario.policy.checkpoint, "objects": len(objects),
               "success_rate": sum(bool(row["success"]) for row in rows) / len(rows),
               "peak_ratio_mean": mean_present(row["safety_max_force_ratio"] for row in rows),
@@ -186,6 +212,7 @@ def _evaluate_round(cfg: DaggerConfig, r: int, eval_catalog: Path) -> dict:
               "runs_with_long_excursions": sum(1 for row in rows if long_excursions(row)),
               "errors": sum(1 for row in rows if row.get("error")), "results": rows}
     write_json_atomic(path, report)
+    partial_path(path).unlink(missing_ok=True)
     return report
 
 

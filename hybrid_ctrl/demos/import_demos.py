@@ -44,7 +44,7 @@ import numpy as np
 from hybrid_ctrl import __version__
 from learned_prior.demos import FINGER_FORCE_NAMES, RATE_HZ, Header, Trial, open_demos, trial_id, write_demos
 from plant.allegro_figures import JOINT_NAMES, REVOLUTE_JOINTS
-from plant.config import ConfigError, check_name, parse_yaml
+from plant.config import ConfigError, check_name, read_yaml
 from plant.joint_order import JointOrder, available_joint_orders, joint_order
 from plant.objects import label_class, labels_from_names, load_catalog
 from plant.skin_layout import load_layout
@@ -65,7 +65,7 @@ def load_joint_order(spec: str) -> JointOrder:
     if not path.is_file():
         raise ConfigError(spec, "joint-order", f"neither a built-in order ({', '.join(available_joint_orders())}) "
                                                f"nor a file")
-    doc = parse_yaml(path.read_text())
+    doc = read_yaml(path)
     if isinstance(doc, str):
         doc = doc.replace(",", " ").split()
     names = [str(n).strip() for n in (doc or [])]

@@ -5,22 +5,39 @@ reproducible from (scenario, seed). The episodes run on a backend (:mod:`hybrid_
 spawned processes or a Ray cluster), with equal results on each.
 """
 
+import sys
 from pathlib import Path
 from typing import Dict, List, Optional
 
 from hybrid_ctrl.controller import load_safety_limits
 from hybrid_ctrl.parallel import Backend
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
-from hybrid_ctrl.trials import long_excursions, max_present, mean_present, median_present, run_trials
+from hybrid_ctrl.trials import (finished_in_partial, wilson_interval, long_excursions, max_present, mean_present, median_present,
+                                partial_path, run_trials)
 from plant.jsonio import write_json_atomic
 
 
 def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, workers: int = 1,
-             progress: bool = True, backend: Optional[Backend] = None) -> Dict:
+             progress: bool = True, backend: Optional[Backend] = None,
+             report_path: Optional[Path | str] = None) -> Dict:
     """Run ``trials`` episodes per object on ``backend`` (default: ``workers`` local processes);
-    returns per-trial results (in the order object, trial) and success rates."""
+    returns per-trial results (in the order object, trial) and success rates.
+
+    ``report_path``: where the report will be written; finished trials are kept beside it
+    (:func:`hybrid_ctrl.trials.partial_path`) as they finish, so an interrupted evaluation
+    (Ctrl-C, SIGTERM) keeps them and the same command resumes; :func:`write_report` removes
+    that file once the report is written."""
     taxel_max = load_safety_limits(scenario).taxel_max  # the skin's own limit, N on one taxel
-    results = run_trials(scenario, objects, trials, seed, backend or workers, progress, "evaluate")
+    partial = partial_path(report_path) if report_path else None
+    try:
+        results = run_trials(scenario, objects, trials, seed, backend or workers, progress, "evaluate", partial)
+    except KeyboardInterrupt:
+        if partial is not None:
+            print(f"\ninterrupted: {partial} holds {finished_in_partial(partial)} finished trial(s); "
+                  f"run the same command again to resume", file=sys.stderr)
+        else:
+            print("\ninterrupted (add --json PATH to keep finished trials and resume)", file=sys.stderr)
+        raise
     per_object = {}
     for name in objects:
         rows = [r for r in results if r["object"] == name]
@@ -50,6 +67,7 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
         "taxel_limit": taxel_max,
         "objects": per_object,
         "success_rate": sum(r["success"] for r in results) / max(1, len(results)),
+        "success_interval_95": list(wilson_interval(sum(bool(r["success"]) for r in results), len(results))),
         "median_peak_ratio": median_present(r["safety_max_force_ratio"] for r in results),
         "runs_with_long_excursions": sum(1 for r in results if long_excursions(r)),
         "results": results,
@@ -59,6 +77,7 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
 def write_report(report: Dict, path: Optional[Path | str]) -> None:
     if path:
         write_json_atomic(path, report)
+        partial_path(path).unlink(missing_ok=True)  # the report holds every trial now
 
 
 def format_table(report: Dict) -> str:
@@ -79,5 +98,7 @@ def format_table(report: Dict) -> str:
                  "the taxels (simulation only); both means of each trial's peak")
     if "taxel_limit" in report:
         lines.append(f"taxel max: the hardest-pressed taxel of any trial (the skin's limit: {report['taxel_limit']:g} N)")
-    lines.append(f"overall success rate: {report['success_rate']:.3f}")
+    lo, hi = report.get("success_interval_95", (None, None))
+    interval = f" (95 % Wilson interval {lo:.3f}-{hi:.3f})" if lo is not None else ""
+    lines.append(f"overall success rate: {report['success_rate']:.3f}{interval}")
     return "\n".join(lines)

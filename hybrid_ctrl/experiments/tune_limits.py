@@ -27,7 +27,7 @@ from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.parallel import Backend, parallel_map, text_file
 from hybrid_ctrl.scenario import Scenario
 from hybrid_ctrl.trials import max_present, mean_present, trial_scenario
-from plant.jsonio import write_json_atomic
+from plant.jsonio import write_json_atomic, write_text_atomic
 from plant.objects import load_catalog
 from safety_qp.limits import CLASS_KEYS, DEFAULT_KEY, LimitsTable, load_limits
 
@@ -95,10 +95,7 @@ def limits_yaml(table, header: str = "") -> str:
 
 
 def write_limits(table, path: Path | str, header: str = "") -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(limits_yaml(table, header))
-    return path
+    return write_text_atomic(path, limits_yaml(table, header))
 
 
 # ----------------------------------------------------------------------------- selection

@@ -119,8 +119,7 @@ def test_a_forced_run_removes_the_old_summary_before_it_starts(tmp_path, monkeyp
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "run_episode", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        main(["simulate", "--duration", "0.05", "--out", str(out), "--force"])
+    assert main(["simulate", "--duration", "0.05", "--out", str(out), "--force"]) == 130  # interrupted
     assert not (out / "summary.json").exists()
 
 

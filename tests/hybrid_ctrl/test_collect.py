@@ -35,7 +35,7 @@ def fake_episode(scenario, out_dir=None, trial=0, record=True, **kw):
     """A stand-in for run_episode: succeeds on the third attempt of each slot."""
     T, n = 20, 384
     t = np.arange(T) * 0.01
-    q = np.outer(np.linspace(0, 1, T), np.ones(16)) + trial * 1e-3
+    q = np.outer(np.linspace(0, 1, T), np.ones(16)) + trial * 1e-6  # distinct per draw, inside the joint limits
     return {"success": trial >= 2 * DRAW_STRIDE, "labels": [1.0, 0, 0, 1, 1, 0], "label_class": "light-soft-non_slippery",
             "palm_distance": 0.01, "orientation_error_deg": 1.0, "peak_total_normal_force": 2.0,
             "compression_peak_mm": None, "lift": 0.02, "wall_time": 0.0,
@@ -79,7 +79,7 @@ def test_short_real_collection_records_every_channel_and_metadata(tmp_path, caps
     a = trial.attrs
     assert (a["object"], a["label_class"], a["trial"], a["attempt"], a["seed"]) == (
         "sponge", "light-soft-non_slippery", 1, 0, 4)
-    assert a["success"] is False and a["source"] == "sim:scripted" and '"duration": 1.5' in a["scenario"]
+    assert a["success"] is False and a["source"] == "sim:expert" and a["target_ahead"] is True and '"duration": 1.5' in a["scenario"]
     from hybrid_ctrl import __version__
     from plant.skin_layout import load_layout
 

@@ -3,6 +3,7 @@
 The rounds' simulations and training are faked here (their own tests are test_collect,
 test_train and test_expert)."""
 import json
+from types import SimpleNamespace
 
 import pytest
 
@@ -17,6 +18,9 @@ def fakes(monkeypatch):
     def collect(cfg):
         calls["collect"].append(cfg)
         cfg.out.write_bytes(b"")
+        stored = calls.get("stored", 1)
+        return SimpleNamespace(done_before=[], collected=[f"t/{k}" for k in range(stored)],
+                               failed=[] if stored else ["t/0"], episodes=3)
 
     def train(cfg):
         calls["train"].append(cfg)
@@ -24,8 +28,9 @@ def fakes(monkeypatch):
         out.mkdir(parents=True, exist_ok=True)
         (out / "best.pt").write_bytes(b"checkpoint")
 
-    def run_trials(scenario, objects, trials, seed, workers, progress, desc):
+    def run_trials(scenario, objects, trials, seed, workers, progress, desc, partial=None):
         calls["trials"].append((scenario, list(objects), seed))
+        calls.setdefault("partials", []).append(partial)
         return [{"object": o, "success": i % 2 == 0, "safety_max_force_ratio": 0.8 + 0.1 * i,
                  "safety_clamped_fraction": 0.2, "safety_excursions": []} for i, o in enumerate(objects)]
 
@@ -44,7 +49,7 @@ def _cfg(tmp_path, **kw):
 def test_round_zero_demonstrates_and_later_rounds_roll_out_the_last_policy(tmp_path, fakes):
     summary = dg.dagger(_cfg(tmp_path))
     scenarios = [dg.load_scenario(c.scenario, check=False) for c in fakes["collect"]]
-    assert [s.controller for s in scenarios] == ["scripted", "policy", "policy"]
+    assert [s.controller for s in scenarios] == ["expert", "policy", "policy"]
     assert scenarios[0].scripted.command_noise == 0.02
     assert all(s.safety.enabled and s.expert_labels for s in scenarios)  # behind the filter, expert labels
     assert scenarios[1].policy.checkpoint.endswith("round_0/policy.pt")
@@ -70,6 +75,39 @@ def test_the_same_command_resumes_without_redoing_a_round(tmp_path, fakes):
     trained, evaluated = len(fakes["train"]), len(fakes["trials"])
     dg.dagger(_cfg(tmp_path))
     assert (len(fakes["train"]), len(fakes["trials"])) == (trained, evaluated)
+
+
+def test_an_interrupted_run_resumes_from_the_step_it_stopped_in(tmp_path, fakes, monkeypatch):
+    real_train = dg.train
+
+    def train_interrupted_in_round_1(cfg):
+        if "round_1" in str(cfg.out):
+            raise KeyboardInterrupt
+        real_train(cfg)
+
+    monkeypatch.setattr(dg, "train", train_interrupted_in_round_1)
+    with pytest.raises(KeyboardInterrupt):
+        dg.dagger(_cfg(tmp_path))
+    assert not (tmp_path / "run" / "round_1" / "policy.pt").exists()
+    monkeypatch.setattr(dg, "train", real_train)
+    before = len(fakes["train"])
+    summary = dg.dagger(_cfg(tmp_path))  # round 0 is not trained or evaluated again
+    assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
+    assert [dg.Path(c.out).parent.name for c in fakes["train"][before:]] == ["round_1", "round_2"]
+    assert all(str(p).endswith("eval.json.partial.jsonl") for p in fakes["partials"])  # evaluations resume
+
+
+def test_no_successful_demonstration_says_what_dagger_needs(tmp_path, fakes, capsys):
+    fakes["stored"] = 0
+    with pytest.raises(dg.DaggerError, match="round 0: no demonstration succeeded .* at least one successful"):
+        dg.dagger(_cfg(tmp_path))
+    assert fakes["train"] == []  # never reaches training ("the training split is empty")
+    from hybrid_ctrl.cli import main
+
+    assert main(["dagger", "--out", str(tmp_path / "cli"), "--rounds", "1", "--seed", "3", "--eval-seed", "50",
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no demonstration succeeded" in err[0] and "--demo-trials" in err[0]
 
 
 def test_the_evaluation_draw_must_not_be_a_training_draw(tmp_path, fakes):

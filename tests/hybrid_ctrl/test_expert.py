@@ -1,19 +1,30 @@
-"""The re-planning demonstrator answers from the state: from where the object is (a new plan once
-it has moved) and from how far the grasp has come (the phase the joints have reached, not the
-clock): the DAgger expert's answer for a state the policy reached."""
+"""The state-feedback expert: its phase comes from events in the state, its command and label
+are functions of the state and its memory (never of the clock), a touching finger is squeezed
+from where it touched, and a demonstration's label and a DAgger label of the same state are
+one number."""
+import dataclasses
+
 import numpy as np
+import pytest
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
-from pydrake.trajectories import PiecewisePolynomial
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
-from hybrid_ctrl.expert import LOOKAHEAD, ReplanningDemonstrator, desk_pose
-from hybrid_ctrl.scripted import ScriptedGraspConfig, scripted_keyframes
+from hybrid_ctrl.controller import _add_expert
+from hybrid_ctrl.episode import run_episode
+from hybrid_ctrl.expert import CLOSE, HOVER, LIFT, PHASES, ExpertConfig, StateExpert, desk_pose
+from hybrid_ctrl.expert_plan import finger_joints, make_plan
+from hybrid_ctrl.scenario import load_scenario
+from hybrid_ctrl.scripted import ScriptedGraspConfig
+from plant import ports
 from plant.objects import load_catalog
+from plant.skin_layout import load_layout
+from plant.station import build_sim_station
 
 HAND_HEIGHT = 0.13
 PERIOD = 0.01
+LAYOUT = load_layout("paper-384")
 
 
 def _state(x, y, yaw_deg, z):
@@ -21,77 +32,247 @@ def _state(x, y, yaw_deg, z):
     return np.concatenate([[q.w(), q.x(), q.y(), q.z()], [x, y, z], np.zeros(6)])
 
 
-def _plan(spec, x, y, yaw):
-    times, knots, _ = scripted_keyframes(spec, np.array([x, y, spec.half_height]), HAND_HEIGHT, yaw)
-    return PiecewisePolynomial.FirstOrderHold(np.asarray(times), np.column_stack(knots))
+def _tactile(**finger_forces):
+    """A skin frame with each named finger's total normal force spread over its taxels."""
+    frame = np.zeros((LAYOUT.num_taxels, 3))
+    for finger, force in finger_forces.items():
+        idx = np.flatnonzero(LAYOUT.fingers == finger)
+        frame[idx, 2] = force / len(idx)
+    return frame.ravel()
 
 
-def _rig(spec, object_state, q):
-    builder = DiagramBuilder()
-    obj = builder.AddSystem(ConstantVectorSource(object_state))
-    hand = builder.AddSystem(ConstantVectorSource(np.concatenate([q, np.zeros(16)])))
-    expert = builder.AddSystem(ReplanningDemonstrator(spec, HAND_HEIGHT, ScriptedGraspConfig(), PERIOD))
-    builder.Connect(obj.get_output_port(), expert.GetInputPort("object.state"))
-    builder.Connect(hand.get_output_port(), expert.GetInputPort("hand.state"))
-    simulator = Simulator(builder.Build())
-    simulator.Initialize()
-    return simulator, obj, hand, expert
+class Rig:
+    """The expert fed by constant sources that a test sets."""
 
+    def __init__(self, spec, object_state, q, tactile=None, speed=0.0):
+        builder = DiagramBuilder()
+        self.speed = speed  # rad/s the joints report (above the stall speed: a hand still travelling)
+        self.obj = builder.AddSystem(ConstantVectorSource(object_state))
+        self.hand = builder.AddSystem(ConstantVectorSource(np.concatenate([q, np.full(16, speed)])))
+        self.skin = builder.AddSystem(ConstantVectorSource(_tactile() if tactile is None else tactile))
+        self.expert = builder.AddSystem(StateExpert(spec, HAND_HEIGHT, ScriptedGraspConfig(), PERIOD, LAYOUT.fingers))
+        for source, name in ((self.obj, "object.state"), (self.hand, "hand.state"), (self.skin, "hand.tactile")):
+            builder.Connect(source.get_output_port(), self.expert.GetInputPort(name))
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        self.simulator.Initialize()
 
-def _set(simulator, source, value):
-    source.get_mutable_source_value(source.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-                                    ).SetFromVector(value)
+    def set(self, source, value):
+        context = source.GetMyMutableContextFromRoot(self.simulator.get_mutable_context())
+        source.get_mutable_source_value(context).SetFromVector(value)
 
+    def set_q(self, q, speed=None):
+        self.set(self.hand, np.concatenate([q, np.full(16, self.speed if speed is None else speed)]))
 
-def _out(simulator, expert, port):
-    return expert.GetOutputPort(port).Eval(expert.GetMyContextFromRoot(simulator.get_context()))
+    def out(self, port):
+        return self.expert.GetOutputPort(port).Eval(self.expert.GetMyContextFromRoot(self.simulator.get_context()))
+
+    def phase(self) -> str:
+        return PHASES[int(self.out("phase")[0])]
 
 
 def test_desk_pose_reads_position_and_yaw():
     assert np.allclose(desk_pose(_state(0.1, -0.02, 17.0, 0.03)), (0.1, -0.02, 17.0))
 
 
-def test_the_phase_follows_the_hand_not_the_clock():
-    """A hand already at the plan's pre-pinch at 0.2 s gets the pre-pinch's next command; the
-    phase then stays where the hand is, however long the clock runs."""
-    spec = load_catalog().get("purse")
-    plan = _plan(spec, 0.1, 0.0, 10.0)
-    simulator, _, hand, expert = _rig(spec, _state(0.1, 0.0, 10.0, spec.half_height), plan.value(0.0).ravel())
-    simulator.AdvanceTo(0.1)
-    assert _out(simulator, expert, "phase")[0] >= 0.49  # the open hold does not stall the phase
-    _set(simulator, hand, np.concatenate([plan.value(2.4).ravel(), np.zeros(16)]))  # ahead of the clock
-    simulator.AdvanceTo(0.2)
-    phase = _out(simulator, expert, "phase")[0]
-    assert abs(phase - 2.4) < 0.05
-    np.testing.assert_allclose(_out(simulator, expert, "joint_targets"), plan.value(phase + LOOKAHEAD).ravel(),
-                               atol=1e-9)
-    simulator.AdvanceTo(2.0)  # the hand does not move: neither does the phase
-    assert _out(simulator, expert, "phase")[0] == phase
-    _set(simulator, hand, np.concatenate([plan.value(0.8).ravel(), np.zeros(16)]))  # the phase never goes back
-    simulator.AdvanceTo(2.1)
-    assert _out(simulator, expert, "phase")[0] >= phase
-    assert _out(simulator, expert, "replans")[0] == 1
-
-
-def test_a_moved_object_is_planned_for_where_it_is_and_the_heights_stay():
+def test_the_phase_follows_events_not_the_clock():
+    """A hand that has not reached the hover (its joints still travelling) stays in the
+    approach however long the clock runs; a touch on a gripping finger moves the phase to the
+    closing."""
     spec = load_catalog().get("potato_chip_cylinder")
-    start = _plan(spec, 0.1, 0.0, 0.0)
-    simulator, obj, hand, expert = _rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), start.value(1.0).ravel())
-    simulator.AdvanceTo(0.5)
-    _set(simulator, obj, _state(0.108, 0.004, 5.0, spec.half_height + 0.02))  # pushed and lifted 2 cm
-    simulator.AdvanceTo(0.6)
-    assert _out(simulator, expert, "replans")[0] == 2
-    moved = _plan(spec, 0.108, 0.004, 5.0)  # planned at desk height
-    phase = _out(simulator, expert, "phase")[0]
-    np.testing.assert_allclose(_out(simulator, expert, "joint_targets"),
-                               moved.value(phase + LOOKAHEAD).ravel(), atol=1e-9)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
+    rig.simulator.AdvanceTo(3.0)  # the clock demonstrator would be pinching by now
+    assert rig.phase() == "hover"
+    assert np.max(np.abs(rig.out("joint_targets") - plan.q_open)) < 0.2  # led only a little ahead
+    rig.set(rig.skin, _tactile(index=2.0))
+    rig.simulator.AdvanceTo(3.05)
+    assert rig.phase() == "close"
 
 
-def test_small_moves_keep_the_plan():
-    spec = load_catalog().get("sponge")
-    plan = _plan(spec, 0.1, 0.0, 0.0)
-    simulator, obj, _, expert = _rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.value(0.0).ravel())
-    simulator.AdvanceTo(0.5)
-    _set(simulator, obj, _state(0.101, 0.001, 1.0, spec.half_height))
-    simulator.AdvanceTo(1.0)
-    assert _out(simulator, expert, "replans")[0] == 1
+def test_an_approach_stopped_short_of_its_target_moves_on():
+    """Joints that stop short of the pre-pinch (a joint limit, the object in the way) end the
+    phase once they have been still with the command at its lead bound: the approach never
+    waits for ever."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
+    rig.simulator.AdvanceTo(0.05)
+    rig.set_q(plan.q_hover)  # the hover reached: the pre-pinch segment starts
+    rig.simulator.AdvanceTo(0.1)
+    assert rig.phase() == "pre"
+    rig.set_q(plan.q_hover + 0.3 * (plan.q_pre - plan.q_hover), speed=0.0)  # then still, short of the target
+    rig.simulator.AdvanceTo(0.12)
+    assert rig.phase() == "pre"
+    rig.simulator.AdvanceTo(1.0)  # the command reaches its lead bound, then 15 still ticks
+    assert rig.phase() == "close"
+
+
+def test_a_touching_finger_is_squeezed_from_where_it_touched():
+    """The index touches 1 cm (in joint terms: anywhere) short of the plan's surface: it is
+    commanded the label's squeeze beyond where it touched, not the plan's pinch."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    index = finger_joints(0)
+    q = plan.q_pre + 0.6 * (plan.q_pinch - plan.q_pre)  # part way along the closing
+    rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), q, _tactile(index=1.0))
+    rig.simulator.AdvanceTo(0.05)
+    assert rig.phase() == "close"
+    np.testing.assert_allclose(rig.out("joint_targets")[index], q[index] + plan.squeeze_offset[index], atol=1e-12)
+    assert np.linalg.norm(plan.squeeze_offset[index]) > 0.01  # a real squeeze, not zero
+    rig.set_q(q + 0.05)  # the latch holds: the squeeze stays referred to the touch
+    rig.simulator.AdvanceTo(0.1)
+    np.testing.assert_allclose(rig.out("joint_targets")[index], q[index] + plan.squeeze_offset[index], atol=1e-12)
+
+
+def test_a_softer_label_squeezes_less():
+    soft = load_catalog().get("sponge")
+    hard = dataclasses.replace(soft, labels=(soft.labels[0], soft.labels[1], 1.0, 0.0, soft.labels[4], soft.labels[5]))
+    offsets = [np.linalg.norm(make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig()).squeeze_offset)
+               for s in (soft, hard)]
+    assert offsets[0] < offsets[1]
+
+
+def test_the_same_state_and_memory_give_one_label_at_any_time():
+    """The tick's answer depends on the state and the expert's memory alone: the same context
+    with its clock moved gives the same command and label."""
+    spec = load_catalog().get("purse")
+    plan = make_plan(spec, (0.1, 0.0, 10.0), HAND_HEIGHT, ScriptedGraspConfig())
+    rig = Rig(spec, _state(0.1, 0.0, 10.0, spec.half_height), plan.q_hover)
+    rig.simulator.AdvanceTo(0.5)
+    later = rig.simulator.get_context().Clone()
+    later.SetTime(5.0)
+    other = Simulator(rig.diagram, later)
+    other.Initialize()  # initialization events re-run the tick from the same state
+    rig.simulator.AdvanceTo(0.52)
+    other.AdvanceTo(5.02)
+    for port in ("joint_targets", "label", "phase"):
+        a = rig.expert.GetOutputPort(port).Eval(rig.expert.GetMyContextFromRoot(rig.simulator.get_context()))
+        b = rig.expert.GetOutputPort(port).Eval(rig.expert.GetMyContextFromRoot(other.get_context()))
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_state_held_still_gets_one_label_whenever_it_is_reached():
+    """A hand that stays at the same posture (its joints reporting motion, so not blocked) gets
+    the same label at 1 s and at 3 s: the command leads the joints by at most max_lead, so it
+    settles instead of running on with the clock."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
+    rig.simulator.AdvanceTo(1.0)
+    first = rig.out("label").copy()
+    rig.simulator.AdvanceTo(3.0)
+    np.testing.assert_array_equal(rig.out("label"), first)
+    step = np.linalg.norm(first - plan.q_open)
+    assert 0.0 < step <= ExpertConfig().max_lead + 1e-9
+
+
+def test_a_grasp_in_the_air_is_taken_over_in_the_lift():
+    """Fingers on an object already 2 cm off the desk: the expert enters the lift at that
+    height's progress and does not open the hand."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    s = 0.02 / plan.lift_height
+    q = plan.q_pinch + s * (plan.q_lift - plan.q_pinch)
+    rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height + 0.02), q, _tactile(index=2.0, middle=2.0, thumb=3.0))
+    rig.simulator.AdvanceTo(0.02)
+    assert rig.phase() in ("lift", "power")
+    command = rig.out("joint_targets")
+    for f in plan.gripping:  # gripping fingers squeezed, not opened
+        j = finger_joints(f)
+        assert np.linalg.norm(command[j] - (q[j] + plan.squeeze_offset[j])) < 0.1
+
+
+class Replay(LeafSystem):
+    """A logged command series played back: a log sample at tick k holds the command in force
+    up to tick k (logs publish before the tick's updates), so tick k sets sample k + 1."""
+
+    def __init__(self, commands, period):
+        super().__init__()
+        self._commands, self._period = np.asarray(commands), period
+        self.DeclareDiscreteState(self._commands[0])
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._tick)
+        self.DeclareVectorOutputPort("command", 16, lambda c, o: o.SetFromVector(c.get_discrete_state(0).value()),
+                                     {self.xd_ticket()})
+
+    def _tick(self, context, state):
+        k = min(int(round(context.get_time() / self._period)) + 1, len(self._commands) - 1)
+        state.get_mutable_vector(0).SetFromVector(self._commands[k])
+
+
+def _replay_with_shadow_expert(scenario, commands, q0):
+    """The expert's labels in the shadow of an open-loop replay of ``commands`` from the hand
+    at ``q0`` (the sim station driven by them, the expert watching, as in a DAgger rollout)."""
+    station = build_sim_station(scenario.station)
+    builder = DiagramBuilder()
+    station_system = builder.AddNamedSystem("station", station.diagram)
+    replay = builder.AddSystem(Replay(commands, scenario.control_period))
+    builder.Connect(replay.get_output_port(), station_system.GetInputPort(ports.HAND_POSITION_COMMAND))
+    expert = _add_expert(builder, station_system, scenario, station.object_spec, station.layout)
+    sink = builder.AddSystem(VectorLogSink(16, scenario.control_period))
+    builder.Connect(expert.GetOutputPort("label"), sink.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    x, y, yaw = scenario.randomization.sample(station.object_spec, scenario.station.object_position,
+                                              scenario.station.object_yaw, 0)
+    station.set_object_pose(context, x, y, yaw)
+    station.set_hand_positions(context, q0)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.duration)
+    return sink.FindLog(context).data().T
+
+
+@pytest.mark.slow
+def test_a_demonstration_label_and_a_dagger_label_of_the_same_state_agree():
+    """The expert drives (a demonstration: its labels recorded); the same commands replayed
+    open loop with the expert in the shadow (a DAgger rollout) reach the same states, and the
+    expert's labels there agree with the demonstration's within 0.005 rad."""
+    scenario = load_scenario("sims/scripted.yaml")
+    scenario.controller, scenario.recording, scenario.duration = "expert", False, 4.0
+    scenario.randomization.seed = 3
+    demo = run_episode(scenario, trial=0, record=True)["trajectory"]
+    shadow = _replay_with_shadow_expert(scenario, demo["q_applied"], demo["q_measured"][0])
+    n = min(len(shadow), len(demo["q_commanded"]))
+    difference = np.abs(shadow[:n] - demo["q_commanded"][:n])
+    assert difference.max() < 0.005, difference.max()
+    moving = np.abs(np.diff(demo["q_commanded"], axis=0)).max()
+    assert moving > 1e-3  # the labels did change along the run (the comparison is not of constants)
+
+
+@pytest.mark.slow
+def test_the_expert_drives_a_grasp_and_the_summary_says_who_drove():
+    scenario = load_scenario("sims/scripted.yaml")
+    scenario.controller, scenario.recording = "expert", False
+    scenario.randomization.seed = 5
+    summary = run_episode(scenario, trial=0)
+    assert summary["success"], summary
+    assert summary["drivers"] == [{"controller": "expert", "from": 0.0, "to": scenario.duration}]
+    phases = [p["phase"] for p in summary["expert_phases"]]
+    assert phases[:phases.index("lift") + 1][-3:] == ["pre", "close", "lift"]
+
+
+@pytest.mark.slow
+def test_the_expert_takes_over_from_another_controller():
+    """The clock demonstrator drives until 2 s, the expert after: the applied command equals the
+    expert's from then on, and the summary names both drivers."""
+    scenario = load_scenario("sims/scripted.yaml")
+    scenario.recording, scenario.takeover, scenario.duration = False, 2.0, 3.0
+    summary = run_episode(scenario, trial=1, record=True)
+    assert summary["drivers"] == [{"controller": "scripted", "from": 0.0, "to": 2.0},
+                                  {"controller": "expert", "from": 2.0, "to": 3.0}]
+    assert any(p["phase"] == "close" for p in summary["expert_phases"])  # it watched the grasp come
+    tr = summary["trajectory"]
+    assert not np.allclose(tr["q_applied"][-1], tr["q_applied"][150])
+
+
+def test_an_expert_told_to_take_over_from_itself_is_refused(tmp_path):
+    from plant.config import ConfigError
+    path = tmp_path / "s.yaml"
+    path.write_text("controller: expert\ntakeover: 2.0\n")
+    with pytest.raises(ConfigError, match="takeover"):
+        load_scenario(path)
+
+
+def test_phase_indices_are_ordered():
+    assert (HOVER, CLOSE, LIFT) == (PHASES.index("hover"), PHASES.index("close"), PHASES.index("lift"))

@@ -104,14 +104,16 @@ def test_the_controller_sees_the_emulated_skin(run):
     assert _out(loop.hardware_system, "hardware.fault", context)[0] == 0
 
 
-def test_simulate_in_hardware_mode_runs_in_real_time(tmp_path):
-    """No hand on the memq:// bus: the watchdog holds, the loop still runs paced and reports."""
+def test_simulate_in_hardware_mode_runs_in_real_time(tmp_path, capsys):
+    """No hand on the memq:// bus: the watchdog holds, the loop still runs paced and reports, and
+    the run is a failure (exit 1) whose verdict says no hand answered."""
     from hybrid_ctrl.cli import main
 
     path = tmp_path / "hw.yaml"
     path.write_text("station_type: hardware\nstation: {object: sponge}\nsafety: {enabled: true}\n"
                     "hardware: {lcm_url: 'memq://'}\nduration: 0.3\nrecording: false\n")
-    assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path / "out")]) == 0
+    assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path / "out")]) == 1
+    assert "failed: no hand answered on memq://" in capsys.readouterr().out.splitlines()[-1]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["station_type"] == "hardware" and summary["sim_time"] == pytest.approx(0.3)
     assert summary["wall_time"] >= 0.25  # paced to the wall clock
@@ -119,3 +121,19 @@ def test_simulate_in_hardware_mode_runs_in_real_time(tmp_path):
     assert jitter["ticks"] >= 25 and jitter["mean_period_ms"] == pytest.approx(10.0, rel=0.2)
     assert summary["fault_fraction"] == 1.0 and summary["commands_published"] == 0  # nothing heard
     assert summary["safety_enabled"] and summary["safety_ticks"] >= 30
+    assert summary["status_received"] is False and "status_missing" in summary["fault_reasons"]
+
+
+def test_an_lcm_url_that_does_not_open_is_an_error_before_the_loop(tmp_path, capsys):
+    from hybrid_ctrl.cli import main
+
+    path = tmp_path / "hw.yaml"
+    path.write_text("station_type: hardware\nstation: {object: sponge}\n"
+                    "hardware: {lcm_url: 'bogus://x'}\nduration: 0.3\nrecording: false\n")
+    assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'bogus://x' does not open" in err[0]
+    assert main(["emulate-hardware", "--lcm-url", "udpm://300.1.1.1:7667", "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not open" in err[0]
+    assert not (tmp_path / "out" / "summary.json").exists()

@@ -22,7 +22,8 @@ def small_header(**attrs) -> Header:
 def make_trial(obj="sponge", k=0, T=50, seed=0) -> Trial:
     rng = np.random.default_rng(seed)
     pose = np.tile([1.0, 0, 0, 0, 0.1, 0, 0.03], (T, 1))
-    return Trial(trial_id(obj, k), np.arange(T) * 0.01, rng.normal(size=(T, 16)), rng.normal(size=(T, 16)),
+    q = rng.uniform(-0.1, 1.0, size=(2, T, 16))  # inside every joint's limits plus the plausibility margin
+    return Trial(trial_id(obj, k), np.arange(T) * 0.01, q[0], q[1],
                  rng.uniform(size=(T, N, 3)), np.array([1.0, 0, 0, 1, 0, 1]), pose, rng.uniform(size=(T, 5)),
                  {"object": obj, "trial": k, "success": True, "scenario": {"duration": 0.5}})
 

@@ -107,6 +107,21 @@ def test_target_source_may_be_the_commanded_joints():
     np.testing.assert_allclose(p["target_joints"] - p["joints"], 0.05, atol=1e-9)
 
 
+def test_an_expert_labelled_trial_takes_its_targets_unshifted():
+    """``target_ahead`` (the expert's label of each visited state): sample k targets the label
+    of state k, every sample kept; without it the same series is shifted 10 steps."""
+    cfg = PreprocessConfig(target_source="q_commanded")
+    trial = synthetic_trial()
+    trial.attrs = {"target_ahead": True}
+    p = preprocess_trial(trial, cfg)
+    s = make_samples([p], [0], cfg)
+    assert len(s) == cfg.steps
+    np.testing.assert_allclose(s.target, p["target_joints"])
+    trial.attrs = {}
+    shifted = make_samples([preprocess_trial(trial, cfg)], [0], cfg)
+    np.testing.assert_allclose(shifted.target, p["target_joints"][10:])
+
+
 def test_split_is_by_trial_seeded_and_disjoint():
     train, val = split_trials(80, 0.7, seed=3)
     assert (len(train), len(val)) == (56, 24)

@@ -100,8 +100,8 @@ def test_error_names_file_key_and_value(tmp_path):
 
 
 @pytest.mark.parametrize("mutate, key, shown", [
-    (lambda d: d["classes"]["light-hard-slippery"].update(finger_max="1.5e4"),
-     "classes.light-hard-slippery.finger_max", "'1.5e4'"),
+    (lambda d: d["classes"]["light-hard-slippery"].update(finger_max="2.0"),  # written quoted
+     "classes.light-hard-slippery.finger_max", "'2.0'"),
     (lambda d: d["classes"]["light-hard-slippery"].update(total_max=True),
      "classes.light-hard-slippery.total_max", "True"),
     (lambda d: d["classes"]["heavy-hard-slippery"].update(min_grip=-1),

@@ -1,0 +1,85 @@
+"""The state-feedback expert's grasp plan: keyframes for the object where it stands now, and the
+squeeze as a joint-space offset from the surface.
+
+For the object resting at ``(x, y, yaw)`` the plan holds the demonstrator's keyframes
+(:func:`hybrid_ctrl.scripted.scripted_keyframes`: open, hover, pre-pinch, pinch, lift, power)
+and one more inverse-kinematics solve, the pinch with every tip sphere *on* the surface
+(squeeze 0). Their difference is the squeeze in joint space::
+
+    squeeze_offset = q_pinch(squeeze) - q_pinch(0)            (16,), rad
+
+so a finger that meets the surface at joints ``q_touch`` (wherever that is) is commanded
+``q_touch + squeeze_offset``: the label's squeeze measured from where contact happened, not
+from where the plan thought the surface was. Where the object stands where it was planned for,
+``q_touch ~ q_pinch(0)`` and the command is the demonstrator's pinch.
+"""
+
+from dataclasses import dataclass
+from typing import Tuple
+
+import numpy as np
+
+from hybrid_ctrl.scripted import (FINGER_TIPS, PALM_PAD_DEPTH, ScriptedGraspConfig, _kinematic_hand, grip_plan,
+                                  pinch_targets, scripted_keyframes, solve_tip_ik)
+from plant.allegro_figures import NUM_JOINTS
+from plant.objects import ObjectSpec
+
+THUMB = 3  # finger index of the thumb (joints 12-15)
+
+
+def finger_joints(finger: int) -> slice:
+    """Joints of finger ``finger`` (0 index, 1 middle, 2 ring, 3 thumb)."""
+    return slice(4 * finger, 4 * finger + 4)
+
+
+@dataclass
+class ExpertPlan:
+    """Joint targets (16,) of each keyframe for one object pose, and what the phases need.
+
+    ``gripping``: finger indices that close on the object (the plan's fingers and the thumb);
+    ``lift_height`` (m): how far the lift raises the pinch; ``pose``: (x, y, yaw deg)."""
+
+    pose: Tuple[float, float, float]
+    q_open: np.ndarray
+    q_hover: np.ndarray
+    q_pre: np.ndarray
+    q_pinch: np.ndarray
+    q_surface: np.ndarray
+    q_lift: np.ndarray
+    q_power: np.ndarray
+    gripping: Tuple[int, ...]
+    lift_height: float
+    ik_converged: bool
+
+    @property
+    def squeeze_offset(self) -> np.ndarray:
+        return self.q_pinch - self.q_surface
+
+    def knots(self):
+        """(times, knots) of the clock demonstrator's schedule for this pose (for plots and the start)."""
+        return self.q_open, [self.q_open, self.q_open, self.q_hover, self.q_pre, self.q_pinch, self.q_lift,
+                             self.q_power]
+
+
+def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: float,
+              config: ScriptedGraspConfig) -> ExpertPlan:
+    """The plan for ``spec`` resting at ``pose`` = (x, y, yaw deg) on the desk."""
+    x, y, yaw_deg = (float(v) for v in pose)
+    p_WO = np.array([x, y, spec.half_height])
+    _, knots, ok = scripted_keyframes(spec, p_WO, hand_height, yaw_deg, config)
+    q_open, _, q_hover, q_pre, q_pinch, q_lift, q_power = (np.asarray(k, float) for k in knots)
+    grip = grip_plan(spec, config)
+    plant, _, indexing = _kinematic_hand(hand_height)
+    surface_targets = pinch_targets(spec, p_WO, np.radians(yaw_deg), grip, 0.0,
+                                    box_pinch_height=config.box_pinch_height, face_margin=config.face_margin,
+                                    box_thumb_height=config.box_thumb_height, thumb_on_normal=config.thumb_on_normal)
+    q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch)
+    tips = {tip: f for f, tip in enumerate(FINGER_TIPS.values())}
+    gripping = tuple(sorted({tips[name] for name in grip.finger_y} | {THUMB}))
+    for f in range(NUM_JOINTS // 4):  # fingers outside the grip keep the pinch's (open) joints
+        if f not in gripping:
+            q_surface[finger_joints(f)] = q_pinch[finger_joints(f)]
+    palm_z = hand_height - PALM_PAD_DEPTH
+    lift = max(0.0, palm_z - config.palm_clearance - 2 * spec.half_height)
+    return ExpertPlan((x, y, yaw_deg), q_open, q_hover, q_pre, q_pinch, q_surface, q_lift, q_power, gripping,
+                      float(lift), bool(ok and ok_surface))
