@@ -45,6 +45,14 @@ blocked or lagging one is never commanded far ahead of where it is. The command 
 of the state and the expert's memory (phase, ``f``, ``ref``, ``base``, the touch joints),
 never of the clock.
 
+**Feedback on a held object.** From the lift on, with the object off the desk, a correction
+in the memory is added to the command (and taken off the joints before their progress is
+measured): on a hard object the tilt feedback (:mod:`hybrid_ctrl.expert_tilt`,
+``tilt_gain`` of its joint step each tick), and on any object a regrip, ``regrip_step`` more of
+the label's squeeze ``squeeze_offset`` on the gripping fingers each time the object has sagged
+``slip_drop`` below the highest it has been held (at most ``regrips`` times); each joint's
+total is bounded by ``tilt_limit``.
+
 **The label** (output ``label``) is the expert's answer for the visited state: with
 ``label_horizon`` = 0 (the default) its command; with ``label_horizon`` = H > 0 the command H
 seconds ahead along the expert's own answer, ``f + H / T``, running on into the next phase's
@@ -63,6 +71,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hybrid_ctrl.expert_plan import ExpertPlan, finger_joints, make_plan
+from hybrid_ctrl.expert_tilt import TiltCorrector
 from hybrid_ctrl.scripted import ScriptedGraspConfig
 from plant.allegro_figures import FINGERS, NUM_JOINTS
 from plant.objects import ObjectSpec
@@ -97,6 +106,12 @@ class ExpertConfig:
     drop_ticks: int = 20  # object down and untouched this long after the pinch: start again
     replan_distance: float = 0.003  # m
     replan_angle: float = 3.0  # deg
+    missed_lift: float = 0.015  # m the lift's command has risen with the object still on the desk: a missed lift
+    tilt_gain: float = 0.05  # per tick, share of the tilt feedback's joint step taken on a hard object (0: none)
+    tilt_limit: float = 0.3  # rad, the most the feedback on a held object (tilt and regrip) moves any joint
+    slip_drop: float = 0.002  # m below the highest it has been held: the object is slipping ...
+    regrip_step: float = 0.25  # ... squeeze this share of the label's squeeze more
+    regrips: int = 4  # at most this many times
 
 
 def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
@@ -145,7 +160,8 @@ class StateExpert(LeafSystem):
             ("command", NUM_JOINTS), ("label", NUM_JOINTS), ("phase", 1), ("replans", 1),
             ("base", NUM_JOINTS), ("ref", NUM_JOINTS), ("latched", NUM_FINGERS), ("q_touch", NUM_JOINTS),
             ("stall", NUM_FINGERS), ("settle", 1), ("drop", 1), ("frac", NUM_FINGERS), ("was_lifted", 1),
-            ("plan_pose", 3))}
+            ("plan_pose", 3), ("correction", NUM_JOINTS), ("regrips", 1), ("held_height", 1))}
+        self._tilt = TiltCorrector(hand_height)
         self._plans = {}  # pose -> plan: a plan is a function of the pose, memoised (the state holds the pose)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -200,10 +216,32 @@ class StateExpert(LeafSystem):
         grip = list(plan.gripping)
         height = float(obj[6]) - self._spec.half_height
         phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip)
-        command, label = self._command(phase, m, plan, deltas, q, v, touch, grip)
+        if phase >= LIFT and height > self._c.lifted_height:
+            self._correct(m, plan, q, obj, height, grip)
+        command, label = self._command(phase, m, plan, deltas, q - m["correction"], v, touch, grip)
+        if phase >= LIFT:
+            command, label = command + m["correction"], label + m["correction"]
         m["phase"][0], m["command"][:], m["label"][:] = phase, command, label
         for name, i in self._x.items():
             state.get_mutable_vector(i).SetFromVector(m[name])
+
+    def _correct(self, m, plan: ExpertPlan, q: np.ndarray, obj: np.ndarray, height: float, grip) -> None:
+        """Feedback on a held object, added to the memory's ``correction``: the tilt feedback
+        (:mod:`hybrid_ctrl.expert_tilt`, hard objects) and the regrip, one more
+        ``regrip_step`` of the label's squeeze each time the object has sagged ``slip_drop``
+        below the highest it has been held (at most ``regrips`` times)."""
+        c = self._c
+        step = np.zeros(NUM_JOINTS)
+        if c.tilt_gain > 0 and not self._spec.soft:
+            step += c.tilt_gain * self._tilt.increment(q, self._spec, obj, grip)
+        m["held_height"][0] = max(m["held_height"][0], height)
+        if m["held_height"][0] - height > c.slip_drop and m["regrips"][0] < c.regrips:
+            m["regrips"][0] += 1
+            m["held_height"][0] = height
+            for f in grip:
+                j = finger_joints(f)
+                step[j] += c.regrip_step * plan.squeeze_offset[j]
+        m["correction"][:] = np.clip(m["correction"] + step, -c.tilt_limit, c.tilt_limit)
 
     @staticmethod
     def _target(plan: ExpertPlan, phase: int) -> np.ndarray:
@@ -222,8 +260,10 @@ class StateExpert(LeafSystem):
         if phase in (HOVER, PRE, CLOSE):  # the hover leaves the open posture the hand starts in
             m["base"][:] = m["ref"][:] = plan.q_open if phase == HOVER else m["command"]
         elif phase in (LIFT, POWER):
-            m["base"][:] = m["command"] - s_entry * deltas[phase]
-            m["ref"][:] = q - s_entry * deltas[phase]
+            m["base"][:] = m["command"] - m["correction"] - s_entry * deltas[phase]
+            m["ref"][:] = q - m["correction"] - s_entry * deltas[phase]
+        elif phase == HOLD:
+            m["base"][:] = m["command"] - m["correction"]
         m["settle"][0] = m["drop"][0] = 0
         m["stall"][:] = 0
         m["frac"][:] = s_entry
@@ -243,11 +283,12 @@ class StateExpert(LeafSystem):
             phase = self._enter(LIFT, m, plan, q, deltas, s)
         if lifted and phase >= LIFT:
             m["was_lifted"][0] = 1
-        missed = phase == LIFT and m["frac"][0] >= 1.0 and not lifted
+        missed = phase == LIFT and not lifted and m["frac"][0] * plan.lift_height >= c.missed_lift
         if phase >= LIFT and not lifted and ((m["was_lifted"][0] and not touching.any()) or missed):
             m["drop"][0] += 1
             if m["drop"][0] >= c.drop_ticks:  # dropped: start again from where the object lies
                 m["latched"][:] = m["was_lifted"][0] = 0
+                m["correction"][:] = m["regrips"][0] = m["held_height"][0] = 0
                 return self._enter(PRE, m, plan, q, deltas)
         else:
             m["drop"][0] = 0
@@ -264,7 +305,8 @@ class StateExpert(LeafSystem):
             m["settle"][0] = m["settle"][0] + 1 if speed < c.settle_speed else 0
             if m["settle"][0] >= c.settle_ticks:
                 phase = self._enter(LIFT, m, plan, q, deltas)
-        elif phase == LIFT and m["frac"][0] >= 1.0 and progress(q, m["ref"], deltas[LIFT]) >= 0.85 and lifted:
+        elif phase == LIFT and m["frac"][0] >= 1.0 and progress(q - m["correction"], m["ref"], deltas[LIFT]) >= 0.85 \
+                and lifted:
             phase = self._enter(POWER, m, plan, q, deltas)
         elif phase == POWER and m["frac"][0] >= 1.0:
             phase = self._enter(HOLD, m, plan, q, deltas)
@@ -296,7 +338,7 @@ class StateExpert(LeafSystem):
         if phase == OPEN:
             return plan.q_open.copy(), plan.q_open.copy()
         if phase == HOLD:
-            return m["command"].copy(), m["command"].copy()
+            return m["base"].copy(), m["base"].copy()
         if phase == CLOSE:
             command = self._close_command(m, plan, q, grip, deltas)
             label = command.copy()

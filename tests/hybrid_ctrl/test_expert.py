@@ -183,6 +183,28 @@ def test_a_grasp_in_the_air_is_taken_over_in_the_lift():
         assert np.linalg.norm(command[j] - (q[j] + plan.squeeze_offset[j])) < 0.1
 
 
+def test_a_held_object_that_sags_is_squeezed_harder():
+    """Held 2 cm up, then 3 mm lower: against the same grasp held still, the gripping fingers
+    get one more quarter of the label's squeeze (the regrip), the others nothing; held at the
+    new height, nothing more."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    q = plan.q_pinch + 0.02 / plan.lift_height * (plan.q_lift - plan.q_pinch)
+    held = _state(0.1, 0.0, 0.0, spec.half_height + 0.02)
+    still, sagging = (Rig(spec, held, q, _tactile(index=2.0, middle=2.0, thumb=3.0)) for _ in range(2))
+    for rig in (still, sagging):
+        rig.simulator.AdvanceTo(0.2)
+    sagging.set(sagging.obj, _state(0.1, 0.0, 0.0, spec.half_height + 0.017))
+    expected = np.zeros(16)
+    for f in plan.gripping:
+        expected[finger_joints(f)] = 0.25 * plan.squeeze_offset[finger_joints(f)]
+    assert np.abs(expected).max() > 0.005
+    for t in (0.21, 0.5):
+        for rig in (still, sagging):
+            rig.simulator.AdvanceTo(t)
+        assert np.allclose(sagging.out("joint_targets") - still.out("joint_targets"), expected, atol=1e-3)
+
+
 class Replay(LeafSystem):
     """A logged command series played back: a log sample at tick k holds the command in force
     up to tick k (logs publish before the tick's updates), so tick k sets sample k + 1."""

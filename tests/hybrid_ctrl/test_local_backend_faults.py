@@ -105,7 +105,7 @@ def test_sigterm_to_evaluate_stops_every_worker_and_exits_143(tmp_path):
 
 def test_ctrl_c_keeps_finished_trials_and_the_same_command_resumes(tmp_path):
     report, partial = tmp_path / "r.json", tmp_path / "r.json.partial.jsonl"
-    command = EVALUATE + ["--trials", "3", "--duration", "0.6", "--json", str(report)]
+    command = EVALUATE + ["--trials", "6", "--duration", "0.6", "--json", str(report)]  # 6: a loaded machine
     proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (partial.is_file() and partial.read_text().count("\n") >= 1):
@@ -116,11 +116,11 @@ def test_ctrl_c_keeps_finished_trials_and_the_same_command_resumes(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "run the same command again to resume" in err
     kept = [json.loads(line) for line in partial.read_text().splitlines()]
-    assert 1 <= len(kept) < 3 and not report.exists()
+    assert 1 <= len(kept) < 6 and not report.exists()
     done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     results = json.loads(report.read_text())["results"]
-    assert [r["trial"] for r in results] == [0, 1, 2]
+    assert [r["trial"] for r in results] == list(range(6))
     for entry in kept:  # the finished trials are taken as they were (the wall-clock field too), not rerun
         row = entry["row"]
         assert results[row["trial"]]["real_time_factor"] == row["real_time_factor"]
