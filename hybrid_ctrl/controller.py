@@ -167,6 +167,7 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         switch = builder.AddNamedSystem("takeover", TakeoverSwitch(scenario.takeover))
         builder.Connect(proposal, switch.GetInputPort("before"))
         builder.Connect(expert.GetOutputPort("joint_targets"), switch.GetInputPort("after"))
+        builder.Connect(switch.GetOutputPort("driver"), expert.GetInputPort("driving"))
         proposal = switch.GetOutputPort("command")
     if scenario.expert_labels:
         label_command = expert.GetOutputPort("label")

@@ -25,8 +25,18 @@ hold    the final command
 ======  ===================================================================================
 
 Any gripping finger touching promotes an approach phase to ``close``; the object off the desk
-by more than ``lifted_height`` with two gripping fingers on it promotes an earlier phase to
-``lift`` (so the expert can take over from any state a learner reaches). After the pinch, the
+by more than ``lifted_height`` with two gripping fingers on it promotes an earlier phase to a
+*carried* ``lift``: the gripping fingers squeezed from where they are, the others held where
+they are, and every gripping tip moved up through the tip Jacobians
+(:meth:`hybrid_ctrl.expert_tilt.TiltCorrector.increment`, ``carry_gain`` of the object's gap
+to the palm a tick, at most ``carry_step``) until the gap is under ``carry_gap``; then ``hold``.
+
+**Taking over.** With its optional ``driving`` input connected (a takeover switch's
+``driver``), the expert watches until the input turns 1 and then takes its phase from the
+state, not from what it watched (its memory followed a hand that did not obey it): any gripping
+finger on the object gives ``close`` with the touching fingers latched where they are, else the
+approach phase whose segment passes nearest the joints (:func:`nearest_approach`), its segment
+starting at the joints; a grasp in the air is then carried as above. After the pinch, the
 object back on the desk with no finger on it for ``drop_ticks`` re-plans and restarts at
 ``pre``. While no finger has touched, the plan (:func:`hybrid_ctrl.expert_plan.make_plan`) is
 re-made whenever the object has moved more than ``replan_distance`` / ``replan_angle``.
@@ -47,11 +57,12 @@ never of the clock.
 
 **Feedback on a held object.** From the lift on, with the object off the desk, a correction
 in the memory is added to the command (and taken off the joints before their progress is
-measured): on a hard object the tilt feedback (:mod:`hybrid_ctrl.expert_tilt`,
-``tilt_gain`` of its joint step each tick), and on any object a regrip, ``regrip_step`` more of
+measured): the tilt feedback (:mod:`hybrid_ctrl.expert_tilt`, ``tilt_gain`` of its joint
+step each tick) and a regrip, ``regrip_step`` more of
 the label's squeeze ``squeeze_offset`` on the gripping fingers each time the object has sagged
 ``slip_drop`` below the highest it has been held (at most ``regrips`` times); each joint's
-total is bounded by ``tilt_limit``.
+total is bounded by ``tilt_limit`` (``tilt_soft_limit`` on a soft object, whose surface the tips
+shear rather than turn once the correction grows).
 
 **The label** (output ``label``) is the expert's answer for the visited state: with
 ``label_horizon`` = 0 (the default) its command; with ``label_horizon`` = H > 0 the command H
@@ -67,12 +78,13 @@ from typing import Optional, Tuple
 
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
-from pydrake.math import RollPitchYaw
+from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hybrid_ctrl.expert_plan import ExpertPlan, finger_joints, make_plan
 from hybrid_ctrl.expert_tilt import TiltCorrector
 from hybrid_ctrl.scripted import ScriptedGraspConfig
+from hybrid_ctrl.success import PALM_PAD_DEPTH, vertical_half_extent
 from plant.allegro_figures import FINGERS, NUM_JOINTS
 from plant.objects import ObjectSpec
 
@@ -107,8 +119,13 @@ class ExpertConfig:
     replan_distance: float = 0.003  # m
     replan_angle: float = 3.0  # deg
     missed_lift: float = 0.015  # m the lift's command has risen with the object still on the desk: a missed lift
-    tilt_gain: float = 0.05  # per tick, share of the tilt feedback's joint step taken on a hard object (0: none)
+    tilt_gain: float = 0.05  # per tick, share of the tilt feedback's joint step taken (0: none)
     tilt_limit: float = 0.3  # rad, the most the feedback on a held object (tilt and regrip) moves any joint
+    tilt_soft_limit: float = 0.1  # rad, the same on a soft object
+    carry_gap: float = 0.008  # m: a grasp taken over in the air is carried until the palm is this near ...
+    carry_gain: float = 0.05  # ... rising this share of the remaining gap each tick ...
+    carry_step: float = 0.0005  # ... and at most this far (m) a tick
+    carry_limit: float = 0.8  # rad, the most the carry (with the tilt feedback) moves any joint
     slip_drop: float = 0.002  # m below the highest it has been held: the object is slipping ...
     regrip_step: float = 0.25  # ... squeeze this share of the label's squeeze more
     regrips: int = 4  # at most this many times
@@ -135,8 +152,23 @@ def progress(q: np.ndarray, ref: np.ndarray, delta: np.ndarray) -> float:
     return 1.0 if norm2 < 1e-12 else float((q - ref) @ delta) / norm2
 
 
+def nearest_approach(q: np.ndarray, plan: ExpertPlan) -> int:
+    """The approach phase (hover, pre or close) whose joint-space segment (open -> hover,
+    hover -> pre-pinch, pre-pinch -> pinch) passes nearest ``q``: the distance to
+    ``a + clip(s, 0, 1) (b - a)`` with ``s = progress(q, a, b - a)``; a tie goes to the later phase."""
+    best, best_distance = HOVER, np.inf
+    for phase, a, b in ((HOVER, plan.q_open, plan.q_hover), (PRE, plan.q_hover, plan.q_pre),
+                        (CLOSE, plan.q_pre, plan.q_pinch)):
+        s = float(np.clip(progress(q, a, b - a), 0.0, 1.0))
+        distance = float(np.linalg.norm(q - a - s * (b - a)))
+        if distance <= best_distance + 1e-12:
+            best, best_distance = phase, distance
+    return best
+
+
 class StateExpert(LeafSystem):
-    """Inputs ``object.state`` (13), ``hand.state`` (32: q then v), ``hand.tactile`` (3N);
+    """Inputs ``object.state`` (13), ``hand.state`` (32: q then v), ``hand.tactile`` (3N) and,
+    optionally, ``driving`` (1: whether its command drives the hand; unconnected, it does);
     outputs ``joint_targets`` (16, rad), ``label`` (16, rad: the command ``label_horizon`` ahead),
     ``phase`` (1: index into :data:`PHASES`) and ``replans`` (1: plans made).
 
@@ -155,12 +187,14 @@ class StateExpert(LeafSystem):
         self._object = self.DeclareVectorInputPort("object.state", OBJECT_STATE_SIZE)
         self._hand = self.DeclareVectorInputPort("hand.state", 2 * NUM_JOINTS)
         self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * len(names))
+        self._driving = self.DeclareVectorInputPort("driving", 1)  # optional: unconnected, it always drives
         # memory: phase, replans, segment base and ref, touch latch and joints, dwell counters
         self._x = {name: self.DeclareDiscreteState(np.zeros(size)) for name, size in (
             ("command", NUM_JOINTS), ("label", NUM_JOINTS), ("phase", 1), ("replans", 1),
             ("base", NUM_JOINTS), ("ref", NUM_JOINTS), ("latched", NUM_FINGERS), ("q_touch", NUM_JOINTS),
             ("stall", NUM_FINGERS), ("settle", 1), ("drop", 1), ("frac", NUM_FINGERS), ("was_lifted", 1),
-            ("plan_pose", 3), ("correction", NUM_JOINTS), ("regrips", 1), ("held_height", 1))}
+            ("plan_pose", 3), ("correction", NUM_JOINTS), ("regrips", 1), ("held_height", 1), ("driving", 1),
+            ("carry", 1))}
         self._tilt = TiltCorrector(hand_height)
         self._plans = {}  # pose -> plan: a plan is a function of the pose, memoised (the state holds the pose)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
@@ -204,6 +238,9 @@ class StateExpert(LeafSystem):
         lifted = obj[6] - self._spec.half_height > self._c.lifted_height
         resting = float(np.linalg.norm(obj[10:13])) < self._c.rest_speed
         phase = int(m["phase"][0])
+        driving = not self._driving.HasValue(context) or float(self._driving.Eval(context)[0]) > 0.5
+        resume = driving and m["driving"][0] == 0 and m["replans"][0] > 0
+        m["driving"][0] = float(driving)
         replan = (plan is None or (phase <= CLOSE and not m["latched"].any() and not lifted
                                    and self._moved(plan, pose)))
         if replan:
@@ -215,7 +252,9 @@ class StateExpert(LeafSystem):
         deltas = keyframe_deltas(plan)
         grip = list(plan.gripping)
         height = float(obj[6]) - self._spec.half_height
-        phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip)
+        if resume:  # it starts to drive: the watched controller's hand is where it is, not where the memory is
+            phase = self._resume(m, plan, q, touch, deltas, grip)
+        phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip, obj)
         if phase >= LIFT and height > self._c.lifted_height:
             self._correct(m, plan, q, obj, height, grip)
         command, label = self._command(phase, m, plan, deltas, q - m["correction"], v, touch, grip)
@@ -227,13 +266,14 @@ class StateExpert(LeafSystem):
 
     def _correct(self, m, plan: ExpertPlan, q: np.ndarray, obj: np.ndarray, height: float, grip) -> None:
         """Feedback on a held object, added to the memory's ``correction``: the tilt feedback
-        (:mod:`hybrid_ctrl.expert_tilt`, hard objects) and the regrip, one more
+        (:mod:`hybrid_ctrl.expert_tilt`) and the regrip, one more
         ``regrip_step`` of the label's squeeze each time the object has sagged ``slip_drop``
         below the highest it has been held (at most ``regrips`` times)."""
         c = self._c
-        step = np.zeros(NUM_JOINTS)
-        if c.tilt_gain > 0 and not self._spec.soft:
-            step += c.tilt_gain * self._tilt.increment(q, self._spec, obj, grip)
+        rise = 0.0
+        if m["carry"][0]:  # carry the object up toward the palm: the tips move it up, at most carry_step a tick
+            rise = float(np.clip(c.carry_gain * (self._palm_gap(obj) - 0.5 * c.carry_gap), 0.0, c.carry_step))
+        step = self._tilt.increment(q, self._spec, obj, grip, c.tilt_gain, np.array([0.0, 0.0, rise]))
         m["held_height"][0] = max(m["held_height"][0], height)
         if m["held_height"][0] - height > c.slip_drop and m["regrips"][0] < c.regrips:
             m["regrips"][0] += 1
@@ -241,7 +281,33 @@ class StateExpert(LeafSystem):
             for f in grip:
                 j = finger_joints(f)
                 step[j] += c.regrip_step * plan.squeeze_offset[j]
-        m["correction"][:] = np.clip(m["correction"] + step, -c.tilt_limit, c.tilt_limit)
+        limit = c.carry_limit if m["carry"][0] else c.tilt_soft_limit if self._spec.soft else c.tilt_limit
+        m["correction"][:] = np.clip(m["correction"] + step, -limit, limit)
+
+    def _palm_gap(self, obj: np.ndarray) -> float:
+        """m between the object's highest point and the palm's pad (:mod:`hybrid_ctrl.success`)."""
+        q = np.asarray(obj[:4], float)
+        R = RotationMatrix(Quaternion(q / np.linalg.norm(q))).matrix()
+        top = float(obj[6]) + vertical_half_extent(self._spec, R)
+        return self._hand_height - PALM_PAD_DEPTH - top
+
+    def _resume(self, m, plan: ExpertPlan, q: np.ndarray, touch: np.ndarray, deltas, grip) -> int:
+        """The memory for taking the hand over from another controller at joints ``q``: the
+        phase from the state alone, its segment starting at ``q``. Any gripping finger on the
+        object: the closing, touching fingers latched at ``q`` (the squeeze from there; a grasp
+        in the air is promoted to the lift by :meth:`_events`); otherwise the approach phase
+        whose segment passes nearest ``q`` (:func:`nearest_approach`)."""
+        for name in ("latched", "correction", "regrips", "held_height", "was_lifted", "carry"):
+            m[name][:] = 0
+        m["command"][:] = q
+        phase = CLOSE if touch[grip].any() else nearest_approach(q, plan)
+        self._enter(phase, m, plan, q, deltas)
+        m["base"][:] = m["ref"][:] = q
+        if phase == CLOSE:
+            for f in grip:
+                if touch[f]:
+                    self._latch(m, plan, f, q)
+        return phase
 
     @staticmethod
     def _target(plan: ExpertPlan, phase: int) -> np.ndarray:
@@ -269,7 +335,7 @@ class StateExpert(LeafSystem):
         m["frac"][:] = s_entry
         return phase
 
-    def _events(self, phase, m, plan, deltas, q, v, touch, height, resting, grip) -> int:
+    def _events(self, phase, m, plan, deltas, q, v, touch, height, resting, grip, obj) -> int:
         c = self._c
         lifted = height > c.lifted_height
         touching = touch[grip]
@@ -279,8 +345,12 @@ class StateExpert(LeafSystem):
             for f in grip:  # take over from a grasp in the air: squeeze from where the fingers are
                 self._latch(m, plan, f, q)
             m["command"][:] = self._close_command(m, plan, q, grip, deltas)
-            s = float(np.clip(height / plan.lift_height, 0.0, 1.0)) if plan.lift_height > 0 else 1.0
-            phase = self._enter(LIFT, m, plan, q, deltas, s)
+            for f in set(range(NUM_FINGERS)) - set(grip):  # a finger the plan leaves out stays where it is
+                m["command"][finger_joints(f)] = q[finger_joints(f)]
+            m["correction"][:] = 0
+            phase = self._enter(HOLD, m, plan, q, deltas)  # base: the squeeze from where the fingers are
+            m["carry"][0] = 1  # carried to the palm by the tips, not along the plan's lift
+            phase = LIFT
         if lifted and phase >= LIFT:
             m["was_lifted"][0] = 1
         missed = phase == LIFT and not lifted and m["frac"][0] * plan.lift_height >= c.missed_lift
@@ -288,7 +358,7 @@ class StateExpert(LeafSystem):
             m["drop"][0] += 1
             if m["drop"][0] >= c.drop_ticks:  # dropped: start again from where the object lies
                 m["latched"][:] = m["was_lifted"][0] = 0
-                m["correction"][:] = m["regrips"][0] = m["held_height"][0] = 0
+                m["correction"][:] = m["regrips"][0] = m["held_height"][0] = m["carry"][0] = 0
                 return self._enter(PRE, m, plan, q, deltas)
         else:
             m["drop"][0] = 0
@@ -305,8 +375,11 @@ class StateExpert(LeafSystem):
             m["settle"][0] = m["settle"][0] + 1 if speed < c.settle_speed else 0
             if m["settle"][0] >= c.settle_ticks:
                 phase = self._enter(LIFT, m, plan, q, deltas)
-        elif phase == LIFT and m["frac"][0] >= 1.0 and progress(q - m["correction"], m["ref"], deltas[LIFT]) >= 0.85 \
-                and lifted:
+        elif phase == LIFT and m["carry"][0] and lifted and self._palm_gap(obj) < c.carry_gap:
+            m["base"][:] = m["command"] - m["correction"]
+            phase = HOLD
+        elif phase == LIFT and not m["carry"][0] and m["frac"][0] >= 1.0 \
+                and progress(q - m["correction"], m["ref"], deltas[LIFT]) >= 0.85 and lifted:
             phase = self._enter(POWER, m, plan, q, deltas)
         elif phase == POWER and m["frac"][0] >= 1.0:
             phase = self._enter(HOLD, m, plan, q, deltas)
@@ -337,7 +410,7 @@ class StateExpert(LeafSystem):
         c, T = self._c, self._times
         if phase == OPEN:
             return plan.q_open.copy(), plan.q_open.copy()
-        if phase == HOLD:
+        if phase == HOLD or (phase == LIFT and m["carry"][0]):
             return m["base"].copy(), m["base"].copy()
         if phase == CLOSE:
             command = self._close_command(m, plan, q, grip, deltas)

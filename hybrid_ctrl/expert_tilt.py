@@ -57,17 +57,29 @@ class TiltCorrector:
         self._tips = [self._plant.GetFrameByName(name) for name in TIP_OF_FINGER]
         self._world = self._plant.world_frame()
 
-    def increment(self, q: np.ndarray, spec: ObjectSpec, object_state: np.ndarray,
-                  fingers: Sequence[int]) -> np.ndarray:
-        """``dq`` (16,) for the gripping ``fingers`` at joints ``q``, object state
-        ``[qw qx qy qz x y z, ...]`` (zero elsewhere)."""
-        dq = np.zeros(NUM_JOINTS)
-        omega = tilt_rotation(spec, object_state[:4])
-        if not np.any(omega):
-            return dq
+    def tip_positions(self, q: np.ndarray) -> np.ndarray:
+        """(4, 3) m: each finger's tip point in the world at joints ``q`` (index, middle, ring, thumb)."""
+        self._set(q)
+        return np.array([self._plant.CalcPointsPositions(self._context, frame, np.zeros(3), self._world).ravel()
+                         for frame in self._tips])
+
+    def _set(self, q: np.ndarray) -> None:
         positions = self._plant.GetPositions(self._context)
         positions[self._indexing.q_index] = q
         self._plant.SetPositions(self._context, positions)
+
+    def increment(self, q: np.ndarray, spec: ObjectSpec, object_state: np.ndarray,
+                  fingers: Sequence[int], gain: float = 1.0, translation: np.ndarray | None = None) -> np.ndarray:
+        """``dq`` (16,) for the gripping ``fingers`` at joints ``q``, object state
+        ``[qw qx qy qz x y z, ...]`` (zero elsewhere): ``gain`` of the tilt's joint step, plus
+        the joints' share of moving every tip by ``translation`` (m; the object carried with
+        the tips)."""
+        dq = np.zeros(NUM_JOINTS)
+        omega = gain * tilt_rotation(spec, object_state[:4])
+        shift = np.zeros(3) if translation is None else np.asarray(translation, float)
+        if not (np.any(omega) or np.any(shift)):
+            return dq
+        self._set(q)
         centre = np.asarray(object_state[4:7], float)
         for f in fingers:
             frame = self._tips[f]
@@ -76,6 +88,6 @@ class TiltCorrector:
                 self._context, JacobianWrtVariable.kQDot, frame, np.zeros(3), self._world, self._world)
             cols = self._indexing.q_index[4 * f: 4 * f + 4]
             Jf = J[:, cols]
-            step = np.cross(omega, p - centre)
+            step = np.cross(omega, p - centre) + shift
             dq[4 * f: 4 * f + 4] = Jf.T @ np.linalg.solve(Jf @ Jf.T + DAMPING ** 2 * np.eye(3), step)
         return dq

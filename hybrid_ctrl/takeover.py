@@ -2,8 +2,8 @@
 
 ``command(t) = before(t)`` for ``t < takeover``, ``after(t)`` from then on; ``driver(t)`` is 0
 before and 1 after. Used to test an expert from a learner's states: the learner drives the
-hand to a state, the expert (which watched from the start, so its phase memory is the
-learner's state's) finishes the task from there.
+hand to a state, the expert (watching until then; ``driver`` feeds its ``driving``
+input) takes its phase from that state when it starts to drive and finishes the task from there.
 """
 
 import numpy as np

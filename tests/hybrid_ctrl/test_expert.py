@@ -15,6 +15,7 @@ from hybrid_ctrl.controller import _add_expert
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.expert import CLOSE, HOVER, LIFT, PHASES, ExpertConfig, StateExpert, desk_pose
 from hybrid_ctrl.expert_plan import finger_joints, make_plan
+from hybrid_ctrl.expert_tilt import TiltCorrector
 from hybrid_ctrl.scenario import load_scenario
 from hybrid_ctrl.scripted import ScriptedGraspConfig
 from plant import ports
@@ -44,7 +45,7 @@ def _tactile(**finger_forces):
 class Rig:
     """The expert fed by constant sources that a test sets."""
 
-    def __init__(self, spec, object_state, q, tactile=None, speed=0.0):
+    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None):
         builder = DiagramBuilder()
         self.speed = speed  # rad/s the joints report (above the stall speed: a hand still travelling)
         self.obj = builder.AddSystem(ConstantVectorSource(object_state))
@@ -53,6 +54,9 @@ class Rig:
         self.expert = builder.AddSystem(StateExpert(spec, HAND_HEIGHT, ScriptedGraspConfig(), PERIOD, LAYOUT.fingers))
         for source, name in ((self.obj, "object.state"), (self.hand, "hand.state"), (self.skin, "hand.tactile")):
             builder.Connect(source.get_output_port(), self.expert.GetInputPort(name))
+        if driving is not None:  # whether the expert drives (a takeover switch's ``driver``)
+            self.driving = builder.AddSystem(ConstantVectorSource([float(driving)]))
+            builder.Connect(self.driving.get_output_port(), self.expert.GetInputPort("driving"))
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
         self.simulator.Initialize()
@@ -167,20 +171,64 @@ def test_a_state_held_still_gets_one_label_whenever_it_is_reached():
     assert 0.0 < step <= ExpertConfig().max_lead + 1e-9
 
 
-def test_a_grasp_in_the_air_is_taken_over_in_the_lift():
-    """Fingers on an object already 2 cm off the desk: the expert enters the lift at that
-    height's progress and does not open the hand."""
+def test_a_grasp_in_the_air_is_taken_over_and_carried_to_the_palm():
+    """Fingers on an object already 2 cm off the desk: the expert enters the lift, does not
+    open the hand (the gripping fingers squeezed from where they are, the ring finger the plan
+    leaves out held where it is), and moves the tips up, carrying the object toward the palm."""
     spec = load_catalog().get("potato_chip_cylinder")
     plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
     s = 0.02 / plan.lift_height
     q = plan.q_pinch + s * (plan.q_lift - plan.q_pinch)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height + 0.02), q, _tactile(index=2.0, middle=2.0, thumb=3.0))
     rig.simulator.AdvanceTo(0.02)
-    assert rig.phase() in ("lift", "power")
+    assert rig.phase() == "lift"
+    squeezed = q + plan.squeeze_offset
     command = rig.out("joint_targets")
     for f in plan.gripping:  # gripping fingers squeezed, not opened
         j = finger_joints(f)
-        assert np.linalg.norm(command[j] - (q[j] + plan.squeeze_offset[j])) < 0.1
+        assert np.linalg.norm(command[j] - squeezed[j]) < 0.1
+    for f in set(range(4)) - set(plan.gripping):
+        np.testing.assert_allclose(command[finger_joints(f)], q[finger_joints(f)], atol=1e-12)
+    rig.simulator.AdvanceTo(0.3)
+    assert rig.phase() == "lift"  # the object (a constant source here) never rises: still carrying
+    tips = TiltCorrector(HAND_HEIGHT)
+    rise = tips.tip_positions(rig.out("joint_targets"))[:, 2] - tips.tip_positions(squeezed)[:, 2]
+    assert np.all(rise[list(plan.gripping)] > 0.003)
+
+
+def test_taking_over_reads_the_phase_from_the_state_not_from_what_it_watched():
+    """While another controller drives, the expert's memory follows a hand that does not obey
+    it (here a hand that never moves: its stall rule walks the watched phases on). When it
+    starts to drive, it takes its phase from the state: joints part way from the hover to the
+    pre-pinch, no touch, give the pre-pinch approach from those joints, led by at most
+    ``max_lead``; a thumb on the object gives the closing with the thumb squeezed from there."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    q = plan.q_hover + 0.4 * (plan.q_pre - plan.q_hover)
+    rigs = {driving: Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, driving=driving)
+            for driving in (None, 0.0)}
+    for rig in rigs.values():
+        rig.simulator.AdvanceTo(1.0)
+        rig.set_q(q)
+    rigs[0.0].set(rigs[0.0].driving, [1.0])
+    for rig in rigs.values():
+        rig.simulator.AdvanceTo(1.015)
+    assert rigs[None].phase() != "pre"  # its own memory (it drove a hand that did not move) is elsewhere
+    taken = rigs[0.0]
+    assert taken.phase() == "pre"
+    lead = np.linalg.norm(taken.out("joint_targets") - q)
+    assert 0.0 < lead <= ExpertConfig().max_lead + 1e-9
+
+    thumb = finger_joints(3)
+    q = plan.q_pre + 0.5 * (plan.q_pinch - plan.q_pre)
+    rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, driving=0.0)
+    rig.simulator.AdvanceTo(1.0)
+    rig.set_q(q)
+    rig.set(rig.skin, _tactile(thumb=1.0))
+    rig.set(rig.driving, [1.0])
+    rig.simulator.AdvanceTo(1.005)
+    assert rig.phase() == "close"
+    np.testing.assert_allclose(rig.out("joint_targets")[thumb], q[thumb] + plan.squeeze_offset[thumb], atol=1e-12)
 
 
 def test_a_held_object_that_sags_is_squeezed_harder():
