@@ -168,6 +168,7 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         builder.Connect(proposal, switch.GetInputPort("before"))
         builder.Connect(expert.GetOutputPort("joint_targets"), switch.GetInputPort("after"))
         builder.Connect(switch.GetOutputPort("driver"), expert.GetInputPort("driving"))
+        builder.Connect(switch.GetOutputPort("handover"), expert.GetInputPort("handover"))
         proposal = switch.GetOutputPort("command")
     if scenario.expert_labels:
         label_command = expert.GetOutputPort("label")

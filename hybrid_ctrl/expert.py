@@ -188,6 +188,7 @@ class StateExpert(LeafSystem):
         self._hand = self.DeclareVectorInputPort("hand.state", 2 * NUM_JOINTS)
         self._tactile = self.DeclareVectorInputPort("hand.tactile", 3 * len(names))
         self._driving = self.DeclareVectorInputPort("driving", 1)  # optional: unconnected, it always drives
+        self._handover = self.DeclareVectorInputPort("handover", NUM_JOINTS)  # optional: the other driver's command
         # memory: phase, replans, segment base and ref, touch latch and joints, dwell counters
         self._x = {name: self.DeclareDiscreteState(np.zeros(size)) for name, size in (
             ("command", NUM_JOINTS), ("label", NUM_JOINTS), ("phase", 1), ("replans", 1),
@@ -253,10 +254,11 @@ class StateExpert(LeafSystem):
         grip = list(plan.gripping)
         height = float(obj[6]) - self._spec.half_height
         if resume:  # it starts to drive: the watched controller's hand is where it is, not where the memory is
-            phase = self._resume(m, plan, q, touch, deltas, grip)
+            handover = np.asarray(self._handover.Eval(context)) if self._handover.HasValue(context) else q
+            phase = self._resume(m, plan, q, touch, deltas, grip, handover, height > self._c.lifted_height)
         phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip, obj)
         if phase >= LIFT and height > self._c.lifted_height:
-            self._correct(m, plan, q, obj, height, grip)
+            self._correct(m, plan, q, obj, height, grip, int(touch[grip].sum()))
         command, label = self._command(phase, m, plan, deltas, q - m["correction"], v, touch, grip)
         if phase >= LIFT:
             command, label = command + m["correction"], label + m["correction"]
@@ -264,7 +266,7 @@ class StateExpert(LeafSystem):
         for name, i in self._x.items():
             state.get_mutable_vector(i).SetFromVector(m[name])
 
-    def _correct(self, m, plan: ExpertPlan, q: np.ndarray, obj: np.ndarray, height: float, grip) -> None:
+    def _correct(self, m, plan: ExpertPlan, q: np.ndarray, obj: np.ndarray, height: float, grip, holding: int) -> None:
         """Feedback on a held object, added to the memory's ``correction``: the tilt feedback
         (:mod:`hybrid_ctrl.expert_tilt`) and the regrip, one more
         ``regrip_step`` of the label's squeeze each time the object has sagged ``slip_drop``
@@ -273,7 +275,8 @@ class StateExpert(LeafSystem):
         rise = 0.0
         if m["carry"][0]:  # carry the object up toward the palm: the tips move it up, at most carry_step a tick
             rise = float(np.clip(c.carry_gain * (self._palm_gap(obj) - 0.5 * c.carry_gap), 0.0, c.carry_step))
-        step = self._tilt.increment(q, self._spec, obj, grip, c.tilt_gain, np.array([0.0, 0.0, rise]))
+        gain = c.tilt_gain if holding >= 2 else 0.0  # a tilt is turned back by two tips on the object, at least
+        step = self._tilt.increment(q, self._spec, obj, grip, gain, np.array([0.0, 0.0, rise]))
         m["held_height"][0] = max(m["held_height"][0], height)
         if m["held_height"][0] - height > c.slip_drop and m["regrips"][0] < c.regrips:
             m["regrips"][0] += 1
@@ -291,7 +294,8 @@ class StateExpert(LeafSystem):
         top = float(obj[6]) + vertical_half_extent(self._spec, R)
         return self._hand_height - PALM_PAD_DEPTH - top
 
-    def _resume(self, m, plan: ExpertPlan, q: np.ndarray, touch: np.ndarray, deltas, grip) -> int:
+    def _resume(self, m, plan: ExpertPlan, q: np.ndarray, touch: np.ndarray, deltas, grip, handover: np.ndarray,
+                lifted: bool) -> int:
         """The memory for taking the hand over from another controller at joints ``q``: the
         phase from the state alone, its segment starting at ``q``. Any gripping finger on the
         object: the closing, touching fingers latched at ``q`` (the squeeze from there; a grasp
@@ -299,6 +303,14 @@ class StateExpert(LeafSystem):
         whose segment passes nearest ``q`` (:func:`nearest_approach`)."""
         for name in ("latched", "correction", "regrips", "held_height", "was_lifted", "carry"):
             m[name][:] = 0
+        if lifted:  # the other controller holds the object up: keep its command (never let go), carry from there
+            m["command"][:] = handover
+            self._enter(HOLD, m, plan, q, deltas)
+            for f in grip:
+                if touch[f]:
+                    self._latch(m, plan, f, q)
+            m["carry"][0] = m["was_lifted"][0] = 1
+            return LIFT
         m["command"][:] = q
         phase = CLOSE if touch[grip].any() else nearest_approach(q, plan)
         self._enter(phase, m, plan, q, deltas)

@@ -13,7 +13,9 @@ from plant.allegro_figures import NUM_JOINTS
 
 
 class TakeoverSwitch(LeafSystem):
-    """Inputs ``before`` and ``after`` (16, rad); outputs ``command`` (16) and ``driver`` (1)."""
+    """Inputs ``before`` and ``after`` (16, rad); outputs ``command`` (16), ``driver`` (1) and
+    ``handover`` (16: ``before``, the first controller's command, which the second takes the hand
+    over from)."""
 
     def __init__(self, takeover: float):
         super().__init__()
@@ -22,6 +24,9 @@ class TakeoverSwitch(LeafSystem):
         self._after = self.DeclareVectorInputPort("after", NUM_JOINTS)
         self.DeclareVectorOutputPort("command", BasicVector(NUM_JOINTS), self._command,
                                      {self.time_ticket(), self.all_input_ports_ticket()})
+        self.DeclareVectorOutputPort("handover", BasicVector(NUM_JOINTS),
+                                     lambda c, o: o.SetFromVector(np.asarray(self._before.Eval(c))),
+                                     {self._before.ticket()})
         self.DeclareVectorOutputPort("driver", BasicVector(1),
                                      lambda c, o: o.SetAtIndex(0, float(self.after(c.get_time()))),
                                      {self.time_ticket()})

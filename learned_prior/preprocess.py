@@ -87,6 +87,13 @@ class Split:
     train_trials: List[str] = field(default_factory=list)
     validation_trials: List[str] = field(default_factory=list)
     config: PreprocessConfig = field(default_factory=PreprocessConfig)
+    trial_objects: List[str] = field(default_factory=list)  # object name of each of trial_ids
+
+    def objects_of(self, samples: Samples) -> List[str]:
+        """The object name of each sample of ``samples`` (this split's train or validation set):
+        from ``trial_objects``, else the trial id's part before its first ``/``."""
+        names = self.trial_objects or [str(i).split("/")[0] for i in self.trial_ids]
+        return [names[int(k)] for k in samples.trial]
 
 
 def idle_bounds(q: np.ndarray, threshold: float = 0.01) -> tuple:
@@ -183,17 +190,18 @@ def split_trials(n: int, fraction: float = 0.7, seed: int = 0) -> tuple:
 
 def build_split(trials: Iterable, cfg: PreprocessConfig = PreprocessConfig()) -> Split:
     """Steps 1-6 over trials (e.g. a ``demos.Demos``); trial ids from each trial's ``.id``."""
-    processed, ids = [], []
+    processed, ids, objects = [], [], []
     for i, trial in enumerate(trials):
         try:
             processed.append(preprocess_trial(trial, cfg))
         except ValueError as error:
             raise ValueError(f"trial {getattr(trial, 'id', i)}: {error}") from None
         ids.append(str(getattr(trial, "id", i)))
+        objects.append(str(getattr(trial, "object", None) or ids[-1].split("/")[0]))
     train, val = split_trials(len(ids), cfg.train_fraction, cfg.seed)
     return Split(make_samples([processed[i] for i in train], train, cfg),
                  make_samples([processed[i] for i in val], val, cfg),
-                 ids, [ids[i] for i in train], [ids[i] for i in val], cfg)
+                 ids, [ids[i] for i in train], [ids[i] for i in val], cfg, objects)
 
 
 def describe_split(split: Split, file=None) -> dict:

@@ -20,7 +20,10 @@ in ``TrainConfig.plugins`` (``--plugin``), imported first:
    split's statistics, ``mean(((model(t, j, l) - target) / target_std)^2)`` (a per-joint
    weighted MSE in rad; the rad RMSE is reported too);
 4. after every epoch writes ``metrics.csv`` (epoch, train_loss, val_loss, val_rmse_rad,
-   lr, seconds; TensorBoard scalars too when the ``tensorboard`` package is installed),
+   lr, seconds, and per validation object ``squeeze_slope:OBJECT`` and
+   ``squeeze_error_rad:OBJECT``: whether the predicted squeeze in contact is the label's,
+   :mod:`learned_prior.squeeze`; the summary's ``squeeze`` holds the best epoch's; TensorBoard
+   scalars too when the ``tensorboard`` package is installed),
    ``last.pt`` (model, Adam state, epoch, RNG states, history) and, when the validation loss
    improved, ``best.pt``. All writes are atomic.
 
@@ -60,7 +63,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -82,6 +85,7 @@ from learned_prior.demos import load_demos, trial_id
 from learned_prior.models import STD_FLOOR
 from learned_prior.preprocess import PreprocessConfig, Samples, Split, build_split
 from learned_prior.registry import build_model, load_plugins, make_config, registered
+from learned_prior.squeeze import squeeze_columns, squeeze_fit
 from plant.config import ConfigError, check_range
 from plant.jsonio import strict, write_text_atomic
 from plant.plausibility import first_implausible, load_plausibility
@@ -304,17 +308,21 @@ class _Loss:
         return torch.mean(squared) if weight is None else torch.sum(squared) * (weight / squared.shape[1])
 
     @torch.inference_mode()
-    def evaluate(self, model, data: _Tensors, batch: int = 100) -> Tuple[float, float]:
-        """(normalised MSE, RMSE in rad) over ``data``, in batches."""
+    def evaluate(self, model, data: _Tensors, batch: int = 100) -> Tuple[float, float, np.ndarray]:
+        """(normalised MSE, RMSE in rad, the predictions (n, 16)) over ``data``, in batches."""
         model.eval()
         total, sq_rad, n = 0.0, 0.0, len(data)
+        predictions = []
         for start in range(0, n, batch):
             t, j, l, y = data.batch(slice(start, start + batch))
-            error = model(t, j, l) - y
+            prediction = model(t, j, l)
+            error = prediction - y
             total += float(torch.sum((error / self.std) ** 2))
             sq_rad += float(torch.sum(error ** 2))
+            predictions.append(prediction.detach().cpu().numpy())
         count = max(n, 1) * data.target.shape[1]
-        return total / count, math.sqrt(sq_rad / count)
+        return total / count, math.sqrt(sq_rad / count), (np.concatenate(predictions) if predictions
+                                                          else np.zeros((0, data.target.shape[1])))
 
 
 def _rng_state(generator: torch.Generator) -> dict:
@@ -333,13 +341,13 @@ def _restore_rng(state: dict, generator: torch.Generator) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _write_csv(path: Path, rows: List[dict]) -> None:
+def _write_csv(path: Path, rows: List[dict], fields: Sequence[str] = CSV_FIELDS) -> None:
     """Write the log atomically (:func:`plant.jsonio.write_text_atomic`)."""
     handle = io.StringIO(newline="")
-    writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
+    writer = csv.DictWriter(handle, fieldnames=list(fields))
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: row.get(k) for k in CSV_FIELDS})
+        writer.writerow({k: row.get(k) for k in fields})
     write_text_atomic(path, handle.getvalue())
 
 
@@ -481,8 +489,12 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
             f"at epoch {best_epoch})")
     elif cfg.resume:
         log(f"--resume: no {last_path} yet, starting from scratch")
+    val_objects = split.objects_of(split.validation)
+    squeeze_objects = sorted(set(val_objects))
+    fields = list(CSV_FIELDS) + [f"squeeze_{k}:{name}" for name in squeeze_objects for k in ("slope", "error_rad")]
+    best_squeeze = {}
     if ddp.main:
-        _write_csv(csv_path, history)  # the checkpoint's history is authoritative on resume
+        _write_csv(csv_path, history, fields)  # the checkpoint's history is authoritative on resume
     writer = _tensorboard(out, cfg.tensorboard and ddp.main)
     if not len(val_set):
         log("warning: the validation split is empty; best.pt follows the training loss")
@@ -515,28 +527,37 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
             if not ddp.main:
                 epochs_run += 1
                 continue
-            val_loss, val_rmse = loss_of.evaluate(model, val_set, cfg.batch) if len(val_set) else (train_loss, math.nan)
+            squeeze = {}
+            if len(val_set):
+                val_loss, val_rmse, prediction = loss_of.evaluate(model, val_set, cfg.batch)
+                squeeze = squeeze_fit(prediction, split.validation.joints, split.validation.target,
+                                      split.validation.tactile, val_objects)
+            else:
+                val_loss, val_rmse = train_loss, math.nan
             row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "val_rmse_rad": val_rmse,
-                   "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - began, 3)}
+                   "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.perf_counter() - began, 3),
+                   **squeeze_columns(squeeze, squeeze_objects)}
             history.append(row)
             improved = val_loss < best_val
             if improved:
-                best_val, best_epoch = val_loss, epoch
+                best_val, best_epoch, best_squeeze = val_loss, epoch, squeeze
             progress = dict(epoch=epoch, best_val=best_val, best_epoch=best_epoch, history=history)
             if improved:
                 write_checkpoint(best_path, make_checkpoint(model, layout, settings, **progress))
             write_checkpoint(last_path, make_checkpoint(model, layout, settings, optimizer=optimizer.state_dict(),
                                                         rng=_rng_state(generator), **progress))
             with open(csv_path, "a", newline="") as handle:
-                csv.DictWriter(handle, fieldnames=CSV_FIELDS).writerow(row)
+                csv.DictWriter(handle, fieldnames=fields).writerow(row)
             if writer is not None:
                 for key in ("train_loss", "val_loss", "val_rmse_rad"):
                     writer.add_scalar(key, row[key], epoch)
                 writer.flush()
             epochs_run += 1
             if cfg.progress:
+                slopes = [v["slope"] for v in squeeze.values()]
+                said = f", squeeze slope {min(slopes):.2f}-{max(slopes):.2f}" if slopes else ""
                 log(f"epoch {epoch}/{cfg.epochs}: train {train_loss:.6g} val {val_loss:.6g} "
-                    f"(rmse {val_rmse:.4g} rad){' *' if improved else ''} [{row['seconds']:.1f} s]")
+                    f"(rmse {val_rmse:.4g} rad{said}){' *' if improved else ''} [{row['seconds']:.1f} s]")
     finally:
         if writer is not None:
             writer.close()
@@ -545,5 +566,6 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
                    "layout": layout_info(layout), "parameters": sum(p.numel() for p in model.parameters()),
                    "device": str(device), "epochs_run": epochs_run, "last_epoch": start - 1 + epochs_run,
                    "best_val": best_val, "best_epoch": best_epoch or None, "train_samples": len(split.train),
-                   "validation_samples": len(split.validation), "best": _existing(best_path),
+                   "validation_samples": len(split.validation), "squeeze": best_squeeze or None,
+                   "best": _existing(best_path),
                    "last": _existing(last_path), "metrics": _existing(csv_path)})

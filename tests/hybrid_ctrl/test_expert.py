@@ -45,7 +45,7 @@ def _tactile(**finger_forces):
 class Rig:
     """The expert fed by constant sources that a test sets."""
 
-    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None):
+    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None, handover=None):
         builder = DiagramBuilder()
         self.speed = speed  # rad/s the joints report (above the stall speed: a hand still travelling)
         self.obj = builder.AddSystem(ConstantVectorSource(object_state))
@@ -57,6 +57,9 @@ class Rig:
         if driving is not None:  # whether the expert drives (a takeover switch's ``driver``)
             self.driving = builder.AddSystem(ConstantVectorSource([float(driving)]))
             builder.Connect(self.driving.get_output_port(), self.expert.GetInputPort("driving"))
+        if handover is not None:  # the other driver's command (a takeover switch's ``handover``)
+            self.handover = builder.AddSystem(ConstantVectorSource(np.asarray(handover, float)))
+            builder.Connect(self.handover.get_output_port(), self.expert.GetInputPort("handover"))
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
         self.simulator.Initialize()
@@ -229,6 +232,24 @@ def test_taking_over_reads_the_phase_from_the_state_not_from_what_it_watched():
     rig.simulator.AdvanceTo(1.005)
     assert rig.phase() == "close"
     np.testing.assert_allclose(rig.out("joint_targets")[thumb], q[thumb] + plan.squeeze_offset[thumb], atol=1e-12)
+
+
+def test_an_object_held_up_by_another_controller_is_taken_over_with_its_command():
+    """The other controller holds the object 5 cm up, pressed toward the palm, with a command
+    far from the joints (its squeeze) and one finger on the skin: the expert keeps that command
+    (it never loosens a grasp it is handed) and does not turn it with one tip."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    q = plan.q_lift
+    handover = q + 0.3
+    tilted = _state(0.1, 0.0, 0.0, spec.half_height + 0.05)
+    tilted[:4] = [np.cos(0.1), np.sin(0.1), 0.0, 0.0]  # 11 degrees about x: a tilt the feedback would turn back
+    rig = Rig(spec, tilted, q, _tactile(index=1.0), driving=0.0, handover=handover)
+    rig.simulator.AdvanceTo(1.0)
+    rig.set(rig.driving, [1.0])
+    rig.simulator.AdvanceTo(1.2)
+    assert rig.phase() in ("lift", "hold")
+    np.testing.assert_allclose(rig.out("joint_targets"), handover, atol=1e-9)
 
 
 def test_a_held_object_that_sags_is_squeezed_harder():

@@ -64,7 +64,9 @@ def test_tiny_run_writes_csv_best_and_last_and_resume_continues_exactly(tmp_path
     assert first["epochs_run"] == 2 and first["train_samples"] == 3 * 30 and first["validation_samples"] == 30
     rows = _rows(out / "metrics.csv")
     assert [int(r["epoch"]) for r in rows] == [1, 2]
-    assert set(rows[0]) == {"epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds"}
+    objects = sorted(set(split.objects_of(split.validation)))
+    assert set(rows[0]) == {"epoch", "train_loss", "val_loss", "val_rmse_rad", "lr", "seconds"} | {
+        f"squeeze_{k}:{name}" for name in objects for k in ("slope", "error_rad")}
     assert (out / "best.pt").is_file() and (out / "last.pt").is_file()
     best = read_checkpoint(out / "best.pt")
     assert best["epoch"] == best["best_epoch"] == first["best_epoch"]
