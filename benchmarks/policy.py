@@ -66,9 +66,10 @@ from torch_geometric.nn import GCNConv
 from learned_prior.checkpoint import CheckpointError
 from learned_prior.graph import build_graph
 from learned_prior.inference import InferencePlan
-from learned_prior.models import MODELS, build_model, count_parameters, model_config
+from learned_prior.models import MODELS, count_parameters, model_config
 from learned_prior.numpy_inference import NumpyPlan, set_blas_threads
 from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
+from learned_prior.registry import build_model
 from plant.skin_layout import load_layout
 
 PAPER_SIZE = ("model-i", "model-ii", "model-iii")
@@ -155,10 +156,10 @@ def plan_macs(plan: InferencePlan, num_nodes: int) -> dict:
     """Multiply-accumulates of one batch-1 pass of ``plan``, by part."""
     adj = plan.adjacency
     nnz = adj._nnz() if adj.layout == torch.sparse_csr else int(torch.count_nonzero(adj))
-    macs = {"graph_transforms": sum(num_nodes * wt.numel() for wt, _, _ in plan.layers),
-            "propagations": sum(nnz * wt.shape[0 if first else 1] for wt, _, first in plan.layers),
+    macs = {"graph_transforms": sum(num_nodes * wt.numel() for wt, _, _, _ in plan.layers),
+            "propagations": sum(nnz * wt.shape[0 if first else 1] for wt, _, first, _ in plan.layers),
             "node_reduction": num_nodes * plan.reduce[0].numel() if plan.reduce is not None else 0,
-            "fc_layers": sum(w.numel() for w, _ in plan.head)}
+            "fc_layers": sum(w.numel() for w, _, _ in plan.head)}
     macs["total"] = sum(macs.values())
     macs["propagations_counted"] = f"nnz x C on the side the plan propagates, nnz = {nnz}"
     return macs

@@ -35,6 +35,12 @@ member, so a file damaged inside its weights would load and run. :func:`read_che
 first reads every member and compares its CRC (``zipfile.ZipFile.testzip``, one pass over the
 file): a mismatch is a CheckpointError naming the file and the member.
 
+**Read once.** A scenario's policy reads its checkpoint through ``read_checkpoint(path,
+cached=True)``: its validation (:func:`learned_prior.config.validate_policy`) reads and checks
+the file, and the policy system built next (:func:`learned_prior.policy.policy_system`) gets
+the same dict back while the file is unchanged, so the file is read and CRC-checked once.
+Training, resuming and fine-tuning read afresh (they hand tensors to an optimiser).
+
 **Sizes before allocation.** :func:`model_from_checkpoint` builds the stored config's model on
 the ``meta`` device (shapes, no memory) and compares every parameter and buffer shape with the
 stored state dict before it builds the real model; a missing key, an unexpected key or a shape
@@ -151,12 +157,42 @@ def check_integrity(path) -> None:
                               f"was written; restore or retrain it)")
 
 
-def read_checkpoint(path, map_location="cpu") -> dict:
+_KEPT: Dict[str, Tuple[tuple, dict]] = {}  # read_checkpoint(cached=True): {"last": (file identity, dict)}
+
+
+def _identity(path: Path, map_location) -> tuple:
+    """What says a file is unchanged: its resolved path, device, inode, size, mtime and ctime
+    (ns) from one ``stat``, and the ``map_location`` it was read with."""
+    st = path.stat()
+    return (str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns, str(map_location))
+
+
+def clear_checkpoint_cache() -> None:
+    """Drop the checkpoint kept by ``read_checkpoint(..., cached=True)``."""
+    _KEPT.clear()
+
+
+def read_checkpoint(path, map_location="cpu", cached: bool = False) -> dict:
     """The checkpoint dict, CRC-checked (:func:`check_integrity`), loaded with
-    ``weights_only=True`` and checked for its format and the types of its entries."""
+    ``weights_only=True`` and checked for its format and the types of its entries.
+
+    ``cached``: the dict last read with ``cached=True`` is returned again, without reading
+    the file, while the file is the same (:func:`_identity`: path, inode, size, mtime, ctime),
+    so a scenario's validation, its policy system and every later episode in the process read
+    and CRC-check it once. One file is kept (:func:`clear_checkpoint_cache` drops it); the dict
+    is shared by every cached reader: read it, do not change it (a model built from it copies
+    the weights)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
+    if cached:
+        identity = _identity(path, map_location)
+        kept = _KEPT.get("last")
+        if kept is not None and kept[0] == identity:
+            return kept[1]
+        ckpt = read_checkpoint(path, map_location)
+        _KEPT["last"] = (identity, ckpt)  # a file that fails its checks is not kept
+        return ckpt
     check_integrity(path)
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
@@ -298,14 +334,15 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu", graph=N
 
 
 def load_checkpoint(path, layout=None, model_name: Optional[str] = None, device="cpu",
-                    check_graph: bool = True) -> Tuple[torch.nn.Module, dict]:
-    """(model in eval mode, checkpoint dict). ``layout``: a SkinLayout or a fingerprint.
+                    check_graph: bool = True, cached: bool = False) -> Tuple[torch.nn.Module, dict]:
+    """(model in eval mode, checkpoint dict). ``layout``: a SkinLayout or a fingerprint;
+    ``cached``: as :func:`read_checkpoint`'s (the dict is then shared: read only).
 
     With a SkinLayout its taxel graph is built and handed to the model's constructor; with
     ``check_graph`` it is also compared with the adjacency stored in a GCN checkpoint: a
     difference (the graph construction changed since training) is a warning and the stored one
     is used, so the model computes what it was trained to compute."""
-    ckpt = read_checkpoint(path)
+    ckpt = read_checkpoint(path, cached=cached)
     check_compatible(ckpt, path, layout, model_name)
     graph = build_graph(layout) if layout is not None and not isinstance(layout, str) else None
     model = model_from_checkpoint(ckpt, path, device, graph)

@@ -12,8 +12,12 @@
 :func:`validate_policy` checks the values, imports the plugins (so the models they register
 are known) and reads the checkpoint: it must exist, pass its CRC check, fit the skin layout and
 hold a registered model whose stored config fits the stored weights (compared on the ``meta``
-device, nothing allocated). Errors are :class:`plant.config.ConfigError` naming the source, the key
-(``policy.<key>``) and the value. (No ``from __future__ import annotations`` here: Drake's
+device, nothing allocated). Errors are :class:`plant.config.ConfigError` naming the source,
+the key (``policy.<key>``) and the value. The plugins stay loaded
+(:func:`learned_prior.registry.load_plugin`) and the checkpoint's dict stays kept
+(``read_checkpoint(..., cached=True)``), so the policy system built from the same config
+(:func:`learned_prior.policy.policy_system`) imports nothing and reads nothing again while the
+file is unchanged. (No ``from __future__ import annotations`` here: Drake's
 ``yaml_load_typed`` reads the dataclass's field types, which must be types, not strings.)
 """
 
@@ -75,7 +79,7 @@ def validate_policy(policy: PolicyConfig, layout_name: str, source: str = "<scen
                 f"`hybrid-ctrl train --model gcn-compact ...` and pass its file")
         raise ConfigError(source, "policy.checkpoint", what)
     try:
-        ckpt = read_checkpoint(path)
+        ckpt = read_checkpoint(path, cached=True)  # kept for the policy system built next
         check_compatible(ckpt, path, load_layout(layout_name))
     except CheckpointError as error:
         raise ConfigError(source, "policy.checkpoint", str(error)) from None

@@ -43,8 +43,9 @@ training differentiates through); when autograd is off on a CPU (``torch.inferen
 (1,750 non-zeros of 147,456 at N = 384; built from the buffer and cached), the same sums over
 each node's neighbours without the zeros (equal to the dense result in float32 in the checks
 made); the policy's tick runs these models through
-:class:`learned_prior.inference.InferencePlan`. Any other name, or ``GCNConv`` with options, is
-a ``torch_geometric.nn`` convolution taking ``(x, edge_index)``, built as
+:class:`learned_prior.inference.InferencePlan`, compiled from the model's steps. Any other
+name, or ``GCNConv`` with options, is a ``torch_geometric.nn`` convolution taking ``(x,
+edge_index)``, built as
 ``Conv(C_in, C_out, **conv_options)`` (e.g. ``GraphConv``, ``ChebConv`` with ``{K: 3}``,
 ``GATConv``, ``SAGEConv``; :mod:`learned_prior.pyg_layers`) over the edges of the same
 ``adjacency`` buffer (its non-zero off-diagonal entries, so a checkpoint's stored graph is the
@@ -60,12 +61,20 @@ the state dict; labels (0/1) pass unchanged. ``forward`` returns radians;
 Standard deviations are floored (tactile 1e-3 N, joints 1e-3 rad) so a channel that never
 moved in the training data does not blow up at run time.
 
+**The forward, once.** :meth:`TactileJointModel.forward_steps` states the forward pass as a
+sequence of steps (:class:`Standardize`, :class:`GraphLayer`, :class:`Affine`,
+:class:`Concat`, :class:`Output`; each holds its maths and runs it in torch): ``forward`` runs
+them in order (:func:`run_steps`), ``forward_normalized`` all but the last, and the batch-1
+plans (:mod:`learned_prior.inference`, :mod:`learned_prior.numpy_inference`) are compiled
+from the same steps, so no second copy of the network's maths exists.
+
 :data:`MODELS` holds the presets above by name (registered under the same names in
-:mod:`learned_prior.registry`, which builds any registered model); :func:`build_model` builds
-a preset for a layout; :func:`count_parameters` counts a config's parameters without
-allocating it (model I would take 1.4 GB); :func:`describe_models` is the plain-data summary
-for ``hybrid-ctrl info``. :class:`NormalizedModel` is the normalisation buffers and
-``set_normalization`` for any policy model to build on.
+:mod:`learned_prior.registry`, whose :func:`~learned_prior.registry.build_model` builds any
+registered model for a layout); :func:`model_config` is a preset's config;
+:func:`count_parameters` counts a config's parameters without allocating it (model I would take
+1.4 GB); :func:`describe_models` is the plain-data summary for ``hybrid-ctrl info``.
+:class:`NormalizedModel` is the normalisation buffers and ``set_normalization`` for any policy
+model to build on.
 """
 
 from __future__ import annotations
@@ -73,7 +82,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 import torch
 from torch import nn
@@ -259,6 +268,92 @@ def _mlp(sizes: Sequence[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+# ----------------------------------------------------------------------------- the forward as steps
+
+
+class Standardize(NamedTuple):
+    r"""Step ``h <- (h - mean) / std``, per channel (the last axis): the tactile input's
+    standardisation. mean, std (C,)."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def __call__(self, h, joints, labels):
+        return (h - self.mean) / self.std
+
+
+class GraphLayer(NamedTuple):
+    r"""Step ``h <- act(conv(h, graph))``: h (B, N, C_in) or (N, C_in) -> (.., N, C_out); act
+    is ReLU (``relu``) or the identity. ``graph``: what ``conv`` takes, the propagation
+    adjacency :math:`\hat A` (N, N) for :class:`DenseGCNConv` (dense or CSR), the edges (2, E)
+    for a :class:`~learned_prior.pyg_layers.PygGraphLayer`."""
+
+    conv: nn.Module
+    graph: torch.Tensor
+    relu: bool = True
+
+    def __call__(self, h, joints, labels):
+        h = self.conv(h, self.graph)
+        return torch.relu(h) if self.relu else h
+
+
+class Affine(NamedTuple):
+    r"""Step ``h <- act(h W^T + b)`` over the last axis (``linear``: an ``nn.Linear``); before
+    :class:`Concat` it acts per node with shared weights, after it on the whole vector."""
+
+    linear: nn.Linear
+    relu: bool
+
+    def __call__(self, h, joints, labels):
+        h = self.linear(h)
+        return torch.relu(h) if self.relu else h
+
+
+class Concat(NamedTuple):
+    r"""Step ``h <- [flatten(h), (q - mean) / std, labels]``: the node features (B, N, C)
+    flattened node-major (channel c of node k is column C k + c), the standardised joints q
+    (B, J) and, when ``labels`` > 0, that many label inputs (B, L), 0/1, unchanged.
+    ``name``: the model's, for the error when labels are needed but not given."""
+
+    joints_mean: torch.Tensor
+    joints_std: torch.Tensor
+    labels: int
+    name: str
+
+    def __call__(self, h, joints, labels):
+        parts = [h.reshape(h.shape[0], -1), (joints - self.joints_mean) / self.joints_std]
+        if self.labels:
+            if labels is None:
+                raise ValueError(f"{self.name} was built with labels: pass labels (B, {self.labels})")
+            parts.append(labels.to(h.dtype))
+        return torch.cat(parts, dim=1)
+
+
+class Output(NamedTuple):
+    r"""Step ``y <- h * std + mean``, plus the measured joints q with ``residual``: the
+    standardised prediction back to radians. std, mean (J,)."""
+
+    std: torch.Tensor
+    mean: torch.Tensor
+    residual: bool
+
+    def __call__(self, h, joints, labels):
+        out = h * self.std + self.mean
+        return out + joints if self.residual else out
+
+
+Step = Union[Standardize, GraphLayer, Affine, Concat, Output]
+
+
+def run_steps(steps: Sequence[Step], tactile: torch.Tensor, joints: Optional[torch.Tensor] = None,
+              labels: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """``h = tactile``, then ``h = step(h, joints, labels)`` for each step in order."""
+    h = tactile
+    for step in steps:
+        h = step(h, joints, labels)
+    return h
+
+
 # ----------------------------------------------------------------------------- models
 
 
@@ -320,18 +415,44 @@ class TactileJointModel(NormalizedModel):
 
     # forward -------------------------------------------------------------------------------
 
+    def forward_steps(self) -> Tuple[Step, ...]:
+        r"""The forward pass as data, in order: what :meth:`forward` runs (:func:`run_steps`)
+        and what the batch-1 plans compile (:class:`learned_prior.inference.InferencePlan`)::
+
+            Standardize(tactile_mean, tactile_std)        h = (X - mu_t) / sigma_t       (B, N, 3)
+            GraphLayer(conv_l, graph, relu)  per layer     h = ReLU(conv_l(h, graph))     (B, N, C_l)
+            Affine(reduce, relu)             if any        h = ReLU(h W_r^T + b_r) per node
+            Concat(joints_mean, joints_std, L, name)       x = [flat(h), (q - mu_q) / sigma_q, labels]
+            Affine(head_i, relu)             per layer     x = ReLU(x W_i^T + b_i), the last without ReLU
+            Output(target_std, target_mean, residual)      y = x sigma_y + mu_y (+ q)
+
+        ``graph`` is :meth:`propagation_adjacency` for ``DenseGCNConv`` layers, else
+        :meth:`edge_index`; ReLU follows a head layer where ``head`` has an ``nn.ReLU`` after
+        it. The steps hold the current modules and buffers (made at each call, nothing copied)."""
+        cfg = self.config
+        steps: List[Step] = [Standardize(self.tactile_mean, self.tactile_std)]
+        if cfg.gcn:
+            graph = self.propagation_adjacency() if cfg.dense_gcn else self.edge_index()
+            steps += [GraphLayer(conv, graph, True) for conv in self.convs]
+            if self.reduce is not None:
+                steps.append(Affine(self.reduce, True))
+        steps.append(Concat(self.joints_mean, self.joints_std, cfg.num_labels if cfg.use_labels else 0, cfg.name))
+        head = list(self.head)
+        steps += [Affine(m, i + 1 < len(head) and isinstance(head[i + 1], nn.ReLU))
+                  for i, m in enumerate(head) if isinstance(m, nn.Linear)]
+        steps.append(Output(self.target_std, self.target_mean, cfg.residual))
+        return tuple(steps)
+
     def node_features(self, tactile: torch.Tensor, layer: int = -1) -> torch.Tensor:
         """Graph layer ``layer``'s output after its ReLU (default the last): (B, N, C_layer).
 
         GCN models only; ``layer`` counts from 0 like a list index (-1 the last)."""
         if not self.config.gcn:
             raise ValueError(f"{self.config.name} has no graph layers")
-        stop = range(len(self.convs))[layer] + 1
-        graph = self.propagation_adjacency() if self.config.dense_gcn else self.edge_index()
-        h = (tactile - self.tactile_mean) / self.tactile_std
-        for conv in self.convs[:stop]:
-            h = torch.relu(conv(h, graph))
-        return h
+        steps = self.forward_steps()
+        graph_layers = [s for s in steps if isinstance(s, GraphLayer)]
+        stop = range(len(graph_layers))[layer] + 1
+        return run_steps((steps[0],) + tuple(graph_layers[:stop]), tactile)
 
     def propagation_adjacency(self) -> torch.Tensor:
         """The ``A_hat`` the graph layers multiply by: on a CPU the ``adjacency`` buffer as a
@@ -339,8 +460,9 @@ class TactileJointModel(NormalizedModel):
         features, never to ``A_hat``, a buffer), else the dense buffer.
 
         The CSR copy is cached and rebuilt when the buffer is replaced, moved, cast or written
-        to (``load_state_dict``); a buffer made under ``inference_mode`` (it has no version
-        counter) is used dense. The cache is not part of the state dict, a copy or a pickle."""
+        to (``load_state_dict``), always as a normal tensor (also when first asked for under
+        ``inference_mode``); a buffer made under ``inference_mode`` (it has no version counter)
+        is used dense. The cache is not part of the state dict, a copy or a pickle."""
         adj = self.adjacency
         if adj.requires_grad or adj.device.type != "cpu" or adj.layout != torch.strided or adj.is_inference():
             return adj
@@ -359,7 +481,8 @@ class TactileJointModel(NormalizedModel):
         cache = self.__dict__.setdefault("_derived_cache", {})
         hit = cache.get(key)
         if hit is None or hit[0] is not adj or hit[1] != adj._version:
-            hit = cache[key] = (adj, adj._version, build(adj))
+            with torch.inference_mode(False):  # a normal tensor, usable by autograd later too
+                hit = cache[key] = (adj, adj._version, build(adj))
         return hit[2]
 
     def __getstate__(self):
@@ -369,25 +492,15 @@ class TactileJointModel(NormalizedModel):
 
     def forward_normalized(self, tactile: torch.Tensor, joints: torch.Tensor,
                            labels: Optional[torch.Tensor] = None) -> torch.Tensor:
-        """The standardised prediction ``(q_ahead - target_mean) / target_std``: (B, 16)."""
-        b = tactile.shape[0]
-        if self.config.gcn:
-            h = self.node_features(tactile)
-            if self.reduce is not None:
-                h = torch.relu(self.reduce(h))
-        else:
-            h = (tactile - self.tactile_mean) / self.tactile_std
-        parts = [h.reshape(b, -1), (joints - self.joints_mean) / self.joints_std]
-        if self.config.use_labels:
-            if labels is None:
-                raise ValueError(f"{self.config.name} was built with labels: pass labels (B, 6)")
-            parts.append(labels.to(h.dtype))
-        return self.head(torch.cat(parts, dim=1))
+        """The standardised prediction ``(q_ahead - target_mean) / target_std`` (of the offset
+        ``q_ahead - q`` with ``residual``): every step but :class:`Output`, (B, 16)."""
+        return run_steps(self.forward_steps()[:-1], tactile, joints, labels)
 
     def forward(self, tactile: torch.Tensor, joints: torch.Tensor,
                 labels: Optional[torch.Tensor] = None) -> torch.Tensor:
-        out = self.forward_normalized(tactile, joints, labels) * self.target_std + self.target_mean
-        return out + joints if self.config.residual else out
+        """tactile (B, N, 3) N, joints (B, 16) rad, labels (B, 6) 0/1 -> (B, 16) rad: the
+        steps of :meth:`forward_steps`, in order."""
+        return run_steps(self.forward_steps(), tactile, joints, labels)
 
     @torch.no_grad()
     def set_normalization(self, tactile: torch.Tensor, joints: torch.Tensor, target: torch.Tensor) -> dict:
@@ -431,32 +544,7 @@ def normalization_stats(tactile, joints, target) -> Dict[str, torch.Tensor]:
     return out
 
 
-# ----------------------------------------------------------------------------- building
-
-
-def build_from_config(config: ModelConfig, adjacency: Optional[torch.Tensor] = None,
-                      device=None) -> TactileJointModel:
-    """A model for ``config``; ``device="meta"`` allocates nothing (shapes only; ``GCNConv``
-    layers only)."""
-    if device is not None and torch.device(device).type == "meta":
-        with torch.device("meta"):
-            return TactileJointModel(config, None if adjacency is None else adjacency.to("meta"))
-    model = TactileJointModel(config, adjacency)
-    return model.to(device) if device is not None else model
-
-
-def build_model(name: str, layout, use_labels: bool = True, device=None, graph=None,
-                **overrides) -> TactileJointModel:
-    """Model ``name`` for a skin layout (its taxel graph built here unless ``graph`` is given).
-
-    ``overrides`` replace config fields (e.g. ``fc=(64, 32)`` for a shrunken test model, or
-    ``conv="GraphConv"``). Any registered model: :func:`learned_prior.registry.build_model`."""
-    config = model_config(name, layout.num_taxels, use_labels, **overrides)
-    adjacency = None
-    if config.gcn:
-        graph = graph if graph is not None else build_graph(layout)
-        adjacency = graph.normalized
-    return build_from_config(config, adjacency, device)
+# ----------------------------------------------------------------------------- sizes
 
 
 def count_parameters(config: ModelConfig) -> Dict[str, int]:

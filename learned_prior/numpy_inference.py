@@ -1,12 +1,14 @@
 r"""``NumpyPlan``: an :class:`~learned_prior.inference.InferencePlan` run with numpy and scipy at
 batch 1 on a CPU, the path :class:`~learned_prior.policy.GcnPolicy` takes there.
 
-The same folded weights (shared with the plan, not copied), the same order of operations: per
-graph layer :math:`h \leftarrow \mathrm{ReLU}((\hat A h) W^\top + b)` (or :math:`\hat A (h
-W^\top) + b` where :math:`C_{in} > C_{out}`), :math:`\hat A` in scipy's CSR; the per-node
-reduction; the flattened node features, joints and labels concatenated; the FC layers as
-matrix-vector products. Equal to the torch plan to float32 rounding
-(``tests/learned_prior/test_numpy_inference.py``).
+It is derived from the plan, which is compiled from the model's own steps
+(:meth:`~learned_prior.models.TactileJointModel.forward_steps`): it runs the plan's compiled
+layers (``plan.layers``, ``plan.reduce``, ``plan.head``, their folded weights shared, not
+copied) in the plan's order, with the plan's ReLU flags: per graph layer :math:`h \leftarrow
+\mathrm{act}((\hat A h) W^\top + b)` (or :math:`\hat A (h W^\top) + b` where the plan
+propagates last), :math:`\hat A` in scipy's CSR; the per-node reduction; the flattened node
+features, joints and labels concatenated; the FC layers as matrix-vector products. Equal to
+the model's forward to float32 rounding (``tests/learned_prior/test_numpy_inference.py``).
 
 Why: at batch 1 the work per operation is small and torch's per-call dispatch (for each of
 about 40 calls) is a large part of a pass, numpy's a small one; numpy's matrix-vector product
@@ -23,7 +25,7 @@ it (through ``threadpoolctl``) the way ``torch.set_num_threads`` sets torch's; t
 
 from __future__ import annotations
 
-from typing import List, Optional, Tuple
+from typing import List, Optional, Union
 
 import numpy as np
 import scipy.sparse as sp
@@ -48,7 +50,8 @@ def _array(t: torch.Tensor) -> np.ndarray:
 
 
 class NumpyPlan:
-    """``plan`` (a CPU, float32 :class:`InferencePlan`) for one sample at a time.
+    """``plan`` (a CPU, float32 :class:`InferencePlan`, or a model to build one from) for one
+    sample at a time; a model no plan serves is a ValueError (:meth:`InferencePlan.refusal`).
 
     Every intermediate lives in a buffer made once; the biases are stored tiled to their
     layer's (N, C) and each ReLU is ``np.maximum`` against a same-shaped zero array: numpy's
@@ -58,15 +61,17 @@ class NumpyPlan:
     torch's OpenMP threads and OpenBLAS's threads wait on each other.
     """
 
-    def __init__(self, plan: InferencePlan, compiled_sparse: bool = True):
+    def __init__(self, plan: Union[InferencePlan, torch.nn.Module], compiled_sparse: bool = True):
         """``compiled_sparse``: the products with the adjacency through scipy's compiled kernel
         where available (False: ``adjacency @ h``, the same numbers)."""
-        tensors = [w for w, _ in plan.head] + ([plan.adjacency] if plan.adjacency is not None else [])
+        if isinstance(plan, torch.nn.Module):
+            plan = InferencePlan(plan)
+        tensors = [w for w, _, _ in plan.head] + ([plan.adjacency] if plan.adjacency is not None else [])
         if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
             raise ValueError("NumpyPlan runs a float32 plan on the CPU")
         self.name, self.use_labels, self.residual = plan.name, plan.use_labels, plan.residual
         self.adjacency: Optional[sp.csr_matrix] = None
-        self.layers: List[Tuple[np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray]] = []
+        self.layers: List[tuple] = []  # (W^T, bias, propagate_first, out, zero or None (no ReLU), sparse_out)
         self.reduce = None
         self._csr = None  # (kernel, rows, cols, indptr, indices, data): the compiled product with the adjacency
         self._x = np.empty(plan.head[0][0].shape[1], np.float32)  # the first FC layer's input, written in place
@@ -79,21 +84,21 @@ class NumpyPlan:
             kernel = _csr_matvecs if compiled_sparse and a.indices.dtype == a.indptr.dtype else None
             self._csr = None if kernel is None else (kernel, n, n, a.indptr, a.indices, a.data)
             zeros = {}
-            for wt, b, first in plan.layers:
+            for wt, b, first, relu in plan.layers:
                 shape = (n, wt.shape[1])
-                zero = zeros.setdefault(shape, np.zeros(shape, np.float32))
+                zero = zeros.setdefault(shape, np.zeros(shape, np.float32)) if relu else None
                 bias = np.ascontiguousarray(np.broadcast_to(_array(b), shape))
                 # the product with the adjacency: (N, C_in) before W (propagate first), else (N, C_out)
                 sparse_out = np.empty((n, wt.shape[0]) if first else shape, np.float32)
                 self.layers.append((_array(wt), bias, first, np.empty(shape, np.float32), zero, sparse_out))
             features = self._x[:n * (plan.reduce[0].shape[0] if plan.reduce is not None else shape[1])]
             if plan.reduce is not None:  # (in, out): h (N, in) @ it, straight into the FC input
-                w, b = plan.reduce
+                w, b, relu = plan.reduce
                 out = features.reshape(n, -1)
                 bias = np.ascontiguousarray(np.broadcast_to(_array(b), out.shape))
-                self.reduce = (_array(w).T, bias, out, np.zeros(out.shape, np.float32))
+                self.reduce = (_array(w).T, bias, out, np.zeros(out.shape, np.float32) if relu else None)
             self._features = features
-        self.head = [(_array(w), _array(b), np.empty(w.shape[0], np.float32)) for w, b in plan.head]
+        self.head = [(_array(w), _array(b), np.empty(w.shape[0], np.float32), relu) for w, b, relu in plan.head]
 
     def __call__(self, tactile: np.ndarray, joints: np.ndarray, labels: Optional[np.ndarray] = None) -> np.ndarray:
         """tactile (N, 3) N, joints (16,) rad, labels (6,) 0/1 -> (16,) rad, float32."""
@@ -108,13 +113,15 @@ class NumpyPlan:
                 else:
                     out[...] = self._propagate(h @ wt, sparse_out)
                 np.add(out, bias, out=out)
-                np.maximum(out, zero, out=out)
+                if zero is not None:  # the step's ReLU
+                    np.maximum(out, zero, out=out)
                 h = out
             if self.reduce is not None:
                 w, bias, out, zero = self.reduce
                 np.matmul(h, w, out=out)
                 np.add(out, bias, out=out)
-                np.maximum(out, zero, out=out)
+                if zero is not None:
+                    np.maximum(out, zero, out=out)
             else:
                 self._features[...] = h.reshape(-1)
             k = self._features.size
@@ -124,11 +131,10 @@ class NumpyPlan:
         x[k:k + joints.size] = joints
         if self.use_labels:
             x[k + joints.size:] = labels
-        last = len(self.head) - 1
-        for i, (w, bias, out) in enumerate(self.head):
+        for w, bias, out, relu in self.head:
             x = np.matmul(w, x, out=out)
             x += bias
-            if i < last:
+            if relu:
                 np.maximum(x, 0.0, out=x)
         return x + joints if self.residual else x.copy()
 

@@ -18,14 +18,15 @@ A periodic discrete update every ``control_period`` (10 ms, the rate the demonst
 recorded and resampled at) runs one batch-1 forward pass under ``torch.inference_mode()``. A
 model of the GCN family (:meth:`learned_prior.inference.InferencePlan.supports`:
 TactileJointModel with ``GCNConv`` layers, or the MLP) runs through an
-:class:`~learned_prior.inference.InferencePlan` built once in ``__init__`` (the model's forward
-with the normalisation folded into the weights, equal to it to float32 rounding), on a CPU in
-float32 by a :class:`~learned_prior.numpy_inference.NumpyPlan` (the same plan with numpy: at
-batch 1 torch's per-call dispatch is a large part of a pass); the plan is a snapshot: changing
+:class:`~learned_prior.inference.InferencePlan` built once in ``__init__`` (compiled from the
+model's own ``forward_steps``, with the normalisation folded into the weights, equal to its
+forward to float32 rounding), on a CPU in float32 by a
+:class:`~learned_prior.numpy_inference.NumpyPlan` (the same plan with numpy: at batch 1
+torch's per-call dispatch is a large part of a pass); the plan is a snapshot: changing
 ``policy.model`` afterwards does not change the predictions; build a new PolicySystem instead.
-Any other model runs its own ``forward`` on (1, N, 3), (1, 16), (1, 6). The
-network predicts the joint vector 10 steps (0.1 s) ahead (the paper's training target); the
-policy outputs that prediction *directly* as the joint target, as the paper drove the hand
+Any other model runs its own ``forward`` on (1, N, 3), (1, 16), (1, 6). The network predicts
+the joint vector 10 steps (0.1 s) ahead (the paper's training target); the policy outputs
+that prediction *directly* as the joint target, as the paper drove the hand
 with it: with the hand's PD gains the measured joints lag the target, which is what a target
 0.1 s ahead compensates. ``blend`` < 1 low-passes the proposals instead,
 ``proposal <- proposal + blend (prediction - proposal)``. The safety filter downstream
@@ -64,7 +65,9 @@ STATUS_SIZE = 3
 class PolicySystem(LeafSystem):
     """Proposes joint targets from touch, joint angles and property labels with any registered
     policy model (see the module docstring); ``model_or_checkpoint``: a model or a checkpoint
-    file (its model rebuilt through :mod:`learned_prior.registry`: import plugins first)."""
+    file (its model rebuilt through :mod:`learned_prior.registry`: import plugins first; read
+    with ``cached=True``, so the read a scenario's validation made serves here, and
+    ``self.checkpoint`` is that shared dict: read it, do not change it)."""
 
     def __init__(self, model_or_checkpoint: Union[str, Path, torch.nn.Module], layout, control_period: float = 0.01,
                  blend: float = 1.0, device: str = "cpu", model_name: Optional[str] = None):
@@ -76,7 +79,8 @@ class PolicySystem(LeafSystem):
                                  f"{layout.name} has {layout.num_taxels} taxels")
             self.checkpoint = None
         else:
-            model, self.checkpoint = load_checkpoint(model_or_checkpoint, layout, model_name, device)
+            # the dict read by the scenario's validation, while the file is unchanged (shared: read only)
+            model, self.checkpoint = load_checkpoint(model_or_checkpoint, layout, model_name, device, cached=True)
         if not 0.0 < blend <= 1.0:
             raise ValueError(f"blend must be in (0, 1], got {blend}")
         self.model = model.to(device).eval()
@@ -160,7 +164,9 @@ GcnPolicy = PolicySystem  # the name the GCN-only policy had
 
 def policy_system(config: PolicyConfig, layout, control_period: float = 0.01) -> PolicySystem:
     """The policy a scenario's ``policy:`` describes: its plugins imported, torch's and numpy's
-    BLAS threads set (``threads`` > 0), its checkpoint (or the shipped one) loaded."""
+    BLAS threads set (``threads`` > 0), its checkpoint (or the shipped one) loaded. After
+    :func:`learned_prior.config.validate_policy` of the same config the plugins are loaded
+    already and the checkpoint's dict is the one validation read (one read, one CRC check)."""
     load_plugins(config.plugins)
     if config.threads > 0:
         torch.set_num_threads(int(config.threads))

@@ -41,8 +41,10 @@ Registered here: the paper's ``model-i`` .. ``model-iv`` and ``gcn-compact``, th
 
 **Plugins.** :func:`load_plugins` imports a user's file (``my_models.py``) or module
 (``my_pkg.models``) so that what it registers can be trained and loaded: the scenario key
-``policy.plugins`` and ``hybrid-ctrl train --plugin``. A file is imported once per process
-(a file already imported under its own module name, e.g. by pytest, is not run again).
+``policy.plugins`` and ``hybrid-ctrl train --plugin``. A plugin is loaded once per process
+and kept: a scenario's validation imports it, and its policy system and every later build find
+it loaded (a file already imported under its own module name, e.g. by pytest, is not run
+again).
 """
 
 from __future__ import annotations
@@ -210,6 +212,9 @@ def build_model(name: str, layout, use_labels: bool = True, device=None, graph=N
 # ----------------------------------------------------------------------------- plugins
 
 
+_PLUGINS: Dict[str, ModuleType] = {}  # loaded plugins by key (a file's resolved path, a module's name)
+
+
 def load_plugins(plugins: Sequence[str]) -> List[ModuleType]:
     """Import each plugin (a ``.py`` file path, or a module name importable from ``sys.path``),
     in order, and return the modules; PluginError naming the plugin when one fails."""
@@ -218,15 +223,26 @@ def load_plugins(plugins: Sequence[str]) -> List[ModuleType]:
 
 def load_plugin(plugin: str) -> ModuleType:
     """One plugin: a file path (anything ending in ``.py`` or naming an existing file) or a
-    module name. A file is imported under a module name made from its resolved path, once."""
+    module name. Loaded once per process: the module is kept by its key (a file's resolved
+    path, a module's name) and a later call with the same key returns it without importing or
+    searching again; a plugin that fails to import is not kept. A file is imported under a
+    module name made from its resolved path."""
     plugin = str(plugin)
     path = Path(plugin)
-    if plugin.endswith(".py") or path.is_file():
-        return _load_file(path)
-    try:
-        return importlib.import_module(plugin)
-    except ImportError as error:
-        raise PluginError(f"plugin {plugin!r}: no such file, and not an importable module ({error})") from None
+    is_file = plugin.endswith(".py") or path.is_file()
+    key = f"file:{path.resolve()}" if is_file else f"module:{plugin}"
+    module = _PLUGINS.get(key)
+    if module is not None:
+        return module
+    if is_file:
+        module = _load_file(path)
+    else:
+        try:
+            module = importlib.import_module(plugin)
+        except ImportError as error:
+            raise PluginError(f"plugin {plugin!r}: no such file, and not an importable module ({error})") from None
+    _PLUGINS[key] = module
+    return module
 
 
 def _load_file(path: Path) -> ModuleType:

@@ -12,7 +12,7 @@ from hybrid_ctrl.diagram import build_diagram
 from hybrid_ctrl.scenario import PolicyConfig, Scenario, SafetyConfig, validate
 from hybrid_ctrl.scripted import open_posture
 from learned_prior.checkpoint import save_checkpoint
-from learned_prior.models import build_model
+from learned_prior.registry import build_model
 from learned_prior.policy import GcnPolicy
 from plant.config import ConfigError
 from plant.hardware_station import HardwareConfig

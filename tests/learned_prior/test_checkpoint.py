@@ -5,7 +5,7 @@ import torch
 from plant.skin_layout import load_layout
 from learned_prior.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
 from learned_prior.demos import LABEL_NAMES
-from learned_prior.models import build_model
+from learned_prior.registry import build_model
 
 
 @pytest.fixture
@@ -169,3 +169,23 @@ def test_scenario_validation_names_a_checkpoint_whose_config_does_not_fit(saved,
     _flip_inside_the_largest_member(path, flipped)
     with pytest.raises(ConfigError, match=r"policy\.checkpoint: .*flipped\.pt: corrupt: CRC mismatch"):
         validate_policy(PolicyConfig(checkpoint=str(flipped)), "paper-384", "my.yaml")
+
+
+def test_a_cached_read_is_kept_while_the_file_is_unchanged(saved, tmp_path, layout):
+    from learned_prior.checkpoint import clear_checkpoint_cache, write_checkpoint
+
+    path, _ = saved
+    first = read_checkpoint(path, cached=True)
+    assert read_checkpoint(path, cached=True) is first and read_checkpoint(path) is not first
+    model, ckpt = load_checkpoint(path, layout, cached=True)
+    assert ckpt is first and model.head[0].weight.data_ptr() != first["state_dict"]["head.0.weight"].data_ptr()
+    other = write_checkpoint(tmp_path / "other.pt", first)
+    assert read_checkpoint(other, cached=True) is not first  # one file kept: the other one now
+    assert read_checkpoint(path, cached=True) is not first
+    kept = read_checkpoint(path, cached=True)
+    clear_checkpoint_cache()
+    assert read_checkpoint(path, cached=True) is not kept
+    (tmp_path / "bad.pt").write_bytes(b"not a zip")
+    for _ in range(2):  # a file that fails its checks is not kept: the error every time
+        with pytest.raises(CheckpointError, match="bad.pt: not a readable checkpoint"):
+            read_checkpoint(tmp_path / "bad.pt", cached=True)

@@ -1,10 +1,15 @@
-"""InferencePlan: the model's forward with the normalisation folded in, and a weight snapshot."""
+"""InferencePlan: the model's forward with the normalisation folded in, compiled from the
+model's own steps, and a weight snapshot; the plans (torch and numpy) equal the forward of the
+shipped checkpoint and of every registered model they serve, and refuse the others."""
+import types
+
 import numpy as np
 import pytest
 import torch
 
 from learned_prior.inference import InferencePlan
-from learned_prior.models import build_model
+from learned_prior.models import NormalizedModel
+from learned_prior.registry import build_model, model_names
 from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
 
 
@@ -87,3 +92,87 @@ def test_the_policys_predict_equals_the_shipped_models_forward(layout):
             expected = policy.model(tactile, joints, labels)[0].numpy()
         got = policy.predict(joints[0].numpy(), tactile.numpy().reshape(-1), labels[0].numpy())
         np.testing.assert_allclose(got, expected, atol=1e-5, rtol=0)
+
+
+# ----------------------------------------------------------------------------- plans from the model's steps
+
+
+def relative_error(got, expected) -> float:
+    """max |got - expected| over max |expected|."""
+    got, expected = np.asarray(got, np.float64), np.asarray(expected, np.float64)
+    return float(np.abs(got - expected).max() / np.abs(expected).max())
+
+
+def assert_plans_equal_forward(model, batches=(1, 3)):
+    """The torch plan (batch 1 and a batch) and the numpy plan (batch 1) against ``model(...)``
+    in eval mode, within 1e-5 relative."""
+    from learned_prior.numpy_inference import NumpyPlan
+
+    plan, numpy_plan = InferencePlan(model), NumpyPlan(model)
+    for batch in batches:
+        for seed in range(2):
+            tactile, joints, labels = realistic(batch, seed=10 * batch + seed)
+            with torch.inference_mode():
+                expected = model(tactile, joints, labels)
+                assert relative_error(plan(tactile, joints, labels), expected) < 1e-5
+            if batch == 1:
+                got = numpy_plan(tactile[0].numpy(), joints[0].numpy(), labels[0].numpy())
+                assert relative_error(got, expected[0]) < 1e-5
+
+
+def test_the_plans_equal_the_shipped_checkpoints_forward(layout):
+    from learned_prior.checkpoint import load_checkpoint
+
+    model, _ = load_checkpoint(DEFAULT_CHECKPOINT, layout, "gcn-compact")
+    assert not model.training and InferencePlan.supports(model)
+    assert_plans_equal_forward(model)
+
+
+SHRUNKEN_FC = {"model-i": (32, 16), "model-ii": (32, 16), "model-iii": (32, 16), "model-iv": (64, 32)}
+
+
+@pytest.mark.parametrize("name", model_names())  # the registered models (plugins register later, at run time)
+def test_the_plans_equal_a_fresh_model_of_every_registered_model(name, layout):
+    """Every built-in registered model is served (the paper's FC widths shrunk: model-i's
+    first layer alone would be 1.4 GB), and both plans give its forward's numbers."""
+    overrides = {"fc": SHRUNKEN_FC[name]} if name in SHRUNKEN_FC else {}
+    model = trained_like(name, layout, True, **overrides)
+    assert InferencePlan.refusal(model) is None
+    assert_plans_equal_forward(model)
+
+
+class _OwnForward(NormalizedModel):
+    """A policy model with a forward of its own and no forward_steps."""
+
+    def __init__(self):
+        super().__init__()
+        self.config = types.SimpleNamespace(name="own-forward", num_taxels=384, use_labels=True)
+        self.fc = torch.nn.Linear(3 + 16 + 6, 16)
+
+    def forward(self, tactile, joints, labels):
+        return self.fc(torch.cat([tactile.mean(1), joints, labels], 1))
+
+
+def test_a_model_no_plan_serves_is_refused_with_the_reason_and_the_policy_runs_its_forward(layout):
+    from learned_prior.numpy_inference import NumpyPlan
+
+    own = _OwnForward().eval()
+    pyg = build_model("gcn-compact", layout, conv="GraphConv", fc=(16,)).eval()
+    relu_last = build_model("model-iv", layout, fc=(8,)).eval()
+    relu_last.head.append(torch.nn.ReLU())  # the output layer's ReLU: Output cannot fold into it
+    cases = [(own, r"_OwnForward 'own-forward': it does not state its forward as steps \(forward_steps"),
+             (pyg, r"TactileJointModel 'gcn-compact': step 1 GraphLayer \(PygGraphLayer\): a plan serves "
+                   r"DenseGCNConv graph layers"),
+             (relu_last, r"step 3 Affine \(Linear\): the last FC layer has a ReLU")]
+    for model, message in cases:
+        assert not InferencePlan.supports(model) and "no InferencePlan for" in InferencePlan.refusal(model)
+        for make in (InferencePlan, NumpyPlan):
+            with pytest.raises(ValueError, match=r"no InferencePlan for .*" + message):
+                make(model)
+        policy = GcnPolicy(model, layout)
+        assert policy.backend == "model" and policy._plan is None
+        tactile, joints, labels = realistic(1, seed=3)
+        with torch.inference_mode():
+            expected = model(tactile, joints, labels)[0].numpy()
+        got = policy.predict(joints[0].numpy(), tactile.numpy().reshape(-1), labels[0].numpy())
+        np.testing.assert_allclose(got, expected, atol=1e-6, rtol=0)

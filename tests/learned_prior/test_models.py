@@ -8,8 +8,8 @@ from torch_geometric.nn import GCNConv
 
 from plant.skin_layout import load_layout
 from learned_prior.graph import build_graph
-from learned_prior.models import (MODELS, DenseGCNConv, build_from_config, build_model, count_parameters,
-                                  describe_models, model_config)
+from learned_prior.models import MODELS, DenseGCNConv, count_parameters, describe_models, model_config
+from learned_prior.registry import build_from_config, build_model
 
 
 @pytest.fixture(scope="module")
@@ -140,3 +140,24 @@ def test_a_residual_model_predicts_an_offset_from_the_measured_joints(layout):
         out = model(tactile, joints, torch.ones(50, 6))
         offset = model.forward_normalized(tactile, joints, torch.ones(50, 6)) * model.target_std + model.target_mean
     torch.testing.assert_close(out, joints + offset)
+
+
+def test_the_forward_is_its_steps_in_order(layout, graph):
+    """forward_steps lists what forward runs: standardise, graph layers, per-node reduction,
+    concatenate, the FC layers (ReLU on all but the last), back to radians."""
+    from learned_prior.models import Affine, Concat, GraphLayer, Output, Standardize, run_steps
+
+    torch.manual_seed(0)
+    model = build_model("gcn-compact", layout, graph=graph, fc=(32, 16))
+    model.set_normalization(torch.rand(20, 384, 3), torch.rand(20, 16), torch.rand(20, 16))
+    steps = model.forward_steps()
+    assert [type(s) for s in steps] == ([Standardize] + [GraphLayer] * 6 + [Affine, Concat] + [Affine] * 3
+                                        + [Output])
+    assert [s.relu for s in steps if isinstance(s, (GraphLayer, Affine))] == [True] * 7 + [True, True, False]
+    assert steps[1].conv is model.convs[0] and steps[7].linear is model.reduce and steps[-2].linear is model.head[-1]
+    assert steps[8].labels == 6 and steps[0].mean is model.tactile_mean  # the buffers themselves, not copies
+    t, j, l = _inputs(3)
+    torch.testing.assert_close(model(t, j, l), run_steps(steps, t, j, l), atol=0, rtol=0)
+    torch.testing.assert_close(model.forward_normalized(t, j, l), run_steps(steps[:-1], t, j, l), atol=0, rtol=0)
+    mlp = build_model("model-iv", layout, use_labels=False, fc=(8,)).forward_steps()
+    assert [type(s) for s in mlp] == [Standardize, Concat, Affine, Affine, Output] and mlp[1].labels == 0

@@ -8,7 +8,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from plant.skin_layout import load_layout
 from learned_prior.checkpoint import CheckpointError, save_checkpoint
-from learned_prior.models import build_model
+from learned_prior.registry import build_model
 from learned_prior.policy import STATUS_HELD, STATUS_HOLDS, STATUS_UPDATES, GcnPolicy
 
 
@@ -86,3 +86,75 @@ def test_finite_inputs_whose_sum_overflows_still_run_the_network(model, layout):
     tactile[[0, 3]] = 1.5e308
     _, status = run(GcnPolicy(model, layout), state, tactile, labels, 0.02)
     assert status[STATUS_UPDATES] == 2
+
+
+# ----------------------------------------------------------------------------- one read, one import
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """Counts of torch.load calls, CRC passes (ZipFile.testzip) and plugin file imports."""
+    import zipfile
+
+    from learned_prior import registry
+
+    counts = {"load": 0, "crc": 0, "plugin_files": 0}
+
+    def counting(key, real):
+        def wrapper(*args, **kwargs):
+            counts[key] += 1
+            return real(*args, **kwargs)
+        return wrapper
+
+    monkeypatch.setattr(torch, "load", counting("load", torch.load))
+    monkeypatch.setattr(zipfile.ZipFile, "testzip", counting("crc", zipfile.ZipFile.testzip))
+    monkeypatch.setattr(registry, "_load_file", counting("plugin_files", registry._load_file))
+    return counts
+
+
+def test_a_scenarios_policy_reads_its_checkpoint_once(tmp_path, model, layout, counted):
+    """The path a scenario takes (hybrid_ctrl.controller._add_policy): validate_policy, then
+    policy_system on the same config. One read and one CRC check; later builds (episodes)
+    read nothing while the file is unchanged; a rewritten file is read again."""
+    from learned_prior.checkpoint import read_checkpoint, write_checkpoint
+    from learned_prior.config import PolicyConfig, validate_policy
+    from learned_prior.policy import policy_system
+
+    path = save_checkpoint(tmp_path / "best.pt", model, layout)
+    config = PolicyConfig(checkpoint=str(path), threads=0)
+    validate_policy(config, "paper-384", "s.yaml")
+    policy = policy_system(config, layout)
+    assert (counted["load"], counted["crc"]) == (1, 1)
+    assert policy.backend == "numpy-plan" and read_checkpoint(path, cached=True) is policy.checkpoint
+    again = policy_system(config, layout)  # the next episode's policy
+    assert (counted["load"], counted["crc"]) == (1, 1)
+    state, tactile, labels = inputs(4)
+    np.testing.assert_array_equal(again.predict(state[:16], tactile, labels), policy.predict(state[:16], tactile, labels))
+    ckpt = read_checkpoint(path)  # uncached: a read of its own
+    assert (counted["load"], counted["crc"]) == (2, 2)
+    write_checkpoint(path, ckpt)  # the file replaced (a new inode, mtime)
+    validate_policy(config, "paper-384", "s.yaml")
+    policy_system(config, layout)
+    assert (counted["load"], counted["crc"]) == (3, 3)
+
+
+def test_a_scenarios_plugins_load_once(tmp_path, layout, counted):
+    """validate_policy imports the plugin; policy_system (and every later build) finds it
+    loaded: one import of the file, one read of the checkpoint of the model it registers."""
+    from learned_prior.config import PolicyConfig, validate_policy
+    from learned_prior.policy import policy_system
+    from learned_prior.registry import load_plugins
+    from test_registry import _write_plugin
+
+    plugin = _write_plugin(tmp_path, "plugin-once", module="once_models")
+    (module,) = load_plugins([str(plugin)])  # registers the model, so a checkpoint of it can be written
+    assert counted["plugin_files"] == 1
+    plugin_model = build_model("plugin-once", layout)
+    plugin_model.set_normalization(torch.rand(10, 384, 3), torch.rand(10, 16), torch.rand(10, 16) + 1)
+    path = save_checkpoint(tmp_path / "once.pt", plugin_model, layout)
+    config = PolicyConfig(checkpoint=str(path), plugins=[str(plugin)], threads=0)
+    validate_policy(config, "paper-384", "s.yaml")
+    policy = policy_system(config, layout)
+    policy_system(config, layout)
+    assert counted["plugin_files"] == 1 and module.RUNS == [1]  # imported once, found loaded after
+    assert counted["load"] == 1 and policy.backend == "model"  # a model no plan serves runs its forward

@@ -7,7 +7,8 @@ import torch
 from learned_prior.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint, write_checkpoint
 from learned_prior.graph import build_graph
 from learned_prior.inference import InferencePlan
-from learned_prior.models import DenseGCNConv, build_model, count_parameters
+from learned_prior.models import DenseGCNConv, count_parameters
+from learned_prior.registry import build_model
 from learned_prior.policy import DEFAULT_CHECKPOINT, PolicySystem
 from learned_prior.pyg_layers import PygGraphLayer, graph_convolutions
 

@@ -62,13 +62,10 @@ def test_the_built_in_models_are_registered_under_their_names(layout):
     entry = registered("gcn-compact")
     assert entry.model_class is models.TactileJointModel and entry.config_class is models.ModelConfig
     assert make_config("model-ii", 384) == models.model_config("model-ii", 384)
-    torch.manual_seed(3)
     a = build_model("gcn-compact", layout, fc=(16,))
-    torch.manual_seed(3)
-    b = models.build_model("gcn-compact", layout, fc=(16,))
-    for key, value in a.state_dict().items():
-        torch.testing.assert_close(b.state_dict()[key], value, atol=0, rtol=0)
+    assert type(a) is models.TactileJointModel and a.config == models.model_config("gcn-compact", 384, fc=(16,))
     assert isinstance(a, PolicyModel)
+    assert not hasattr(models, "build_model") and not hasattr(models, "build_from_config")  # one builder: here
 
 
 def test_unknown_names_and_fields_are_clear_errors(layout):
@@ -131,7 +128,7 @@ def test_register_model_checks_what_it_is_given():
 
 def test_a_checkpoint_of_an_unregistered_model_names_it_and_the_known_ones(tmp_path, layout):
     torch.manual_seed(0)
-    model = models.build_model("gcn-compact", layout, fc=(16,))
+    model = build_model("gcn-compact", layout, fc=(16,))
     ckpt = read_checkpoint(save_checkpoint(tmp_path / "a.pt", model, layout, {"plugins": ["theirs.py"]}))
     ckpt["model"]["name"] = "someone-elses"
     path = write_checkpoint(tmp_path / "b.pt", ckpt)

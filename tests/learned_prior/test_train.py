@@ -12,7 +12,7 @@ import torch
 from plant.skin_layout import SkinLayout, Taxel
 from learned_prior.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from learned_prior.demos import Header, Trial, trial_id, write_demos
-from learned_prior.models import build_model
+from learned_prior.registry import build_model
 from learned_prior.preprocess import PreprocessConfig, build_split
 from learned_prior.train import TrainConfig, train
 
