@@ -33,10 +33,13 @@ to the palm a tick, at most ``carry_step``) until the gap is under ``carry_gap``
 
 **Taking over.** With its optional ``driving`` input connected (a takeover switch's
 ``driver``), the expert watches until the input turns 1 and then takes its phase from the
-state, not from what it watched (its memory followed a hand that did not obey it): any gripping
-finger on the object gives ``close`` with the touching fingers latched where they are, else the
-approach phase whose segment passes nearest the joints (:func:`nearest_approach`), its segment
-starting at the joints; a grasp in the air is then carried as above. After the pinch, the
+state, not from what it watched (its memory followed a hand that did not obey it): an object
+off the desk is held with the other controller's last command (its optional ``handover``
+input; the joints when unconnected), never loosened, and carried as above; otherwise any
+gripping finger on the object gives ``close`` with the touching fingers latched where they are,
+else the approach phase whose segment passes nearest the joints (:func:`nearest_approach`),
+its segment starting at the joints. The tilt feedback acts only while two gripping fingers
+touch: one tip cannot turn an object back. After the pinch, the
 object back on the desk with no finger on it for ``drop_ticks`` re-plans and restarts at
 ``pre``. While no finger has touched, the plan (:func:`hybrid_ctrl.expert_plan.make_plan`) is
 re-made whenever the object has moved more than ``replan_distance`` / ``replan_angle``.
@@ -168,7 +171,8 @@ def nearest_approach(q: np.ndarray, plan: ExpertPlan) -> int:
 
 class StateExpert(LeafSystem):
     """Inputs ``object.state`` (13), ``hand.state`` (32: q then v), ``hand.tactile`` (3N) and,
-    optionally, ``driving`` (1: whether its command drives the hand; unconnected, it does);
+    optionally, ``driving`` (1: whether its command drives the hand; unconnected, it does) and
+    ``handover`` (16: the command of the controller it takes over from);
     outputs ``joint_targets`` (16, rad), ``label`` (16, rad: the command ``label_horizon`` ahead),
     ``phase`` (1: index into :data:`PHASES`) and ``replans`` (1: plans made).
 
@@ -297,10 +301,11 @@ class StateExpert(LeafSystem):
     def _resume(self, m, plan: ExpertPlan, q: np.ndarray, touch: np.ndarray, deltas, grip, handover: np.ndarray,
                 lifted: bool) -> int:
         """The memory for taking the hand over from another controller at joints ``q``: the
-        phase from the state alone, its segment starting at ``q``. Any gripping finger on the
-        object: the closing, touching fingers latched at ``q`` (the squeeze from there; a grasp
-        in the air is promoted to the lift by :meth:`_events`); otherwise the approach phase
-        whose segment passes nearest ``q`` (:func:`nearest_approach`)."""
+        phase from the state alone. An object off the desk (``lifted``): a carried lift that
+        holds the other controller's command ``handover``. Otherwise the segment starts at
+        ``q``: any gripping finger on the object gives the closing, the touching fingers latched
+        at ``q`` (the squeeze from there); none, the approach phase whose segment passes nearest
+        ``q`` (:func:`nearest_approach`)."""
         for name in ("latched", "correction", "regrips", "held_height", "was_lifted", "carry"):
             m[name][:] = 0
         if lifted:  # the other controller holds the object up: keep its command (never let go), carry from there

@@ -1,9 +1,10 @@
 """The takeover switch: one controller drives until a time, another after.
 
 ``command(t) = before(t)`` for ``t < takeover``, ``after(t)`` from then on; ``driver(t)`` is 0
-before and 1 after. Used to test an expert from a learner's states: the learner drives the
-hand to a state, the expert (watching until then; ``driver`` feeds its ``driving``
-input) takes its phase from that state when it starts to drive and finishes the task from there.
+before and 1 after; ``handover(t) = before(t)``. Used to test an expert from a learner's
+states: the learner drives the hand to a state, the expert (watching until then; ``driver``
+feeds its ``driving`` input, ``handover`` its ``handover`` input) takes its phase from that
+state and the learner's last command when it starts to drive, and finishes the task from there.
 """
 
 import numpy as np

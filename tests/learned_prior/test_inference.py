@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from learned_prior.inference import InferencePlan
-from learned_prior.models import NormalizedModel
-from learned_prior.registry import build_model, model_names
+from learned_prior.models import MODELS, NormalizedModel
+from learned_prior.registry import build_model
 from learned_prior.policy import DEFAULT_CHECKPOINT, GcnPolicy
 
 
@@ -131,7 +131,7 @@ def test_the_plans_equal_the_shipped_checkpoints_forward(layout):
 SHRUNKEN_FC = {"model-i": (32, 16), "model-ii": (32, 16), "model-iii": (32, 16), "model-iv": (64, 32)}
 
 
-@pytest.mark.parametrize("name", model_names())  # the registered models (plugins register later, at run time)
+@pytest.mark.parametrize("name", sorted(MODELS))  # the built-in registered models (a test's plugin may be registered too)
 def test_the_plans_equal_a_fresh_model_of_every_registered_model(name, layout):
     """Every built-in registered model is served (the paper's FC widths shrunk: model-i's
     first layer alone would be 1.4 GB), and both plans give its forward's numbers."""
