@@ -1,4 +1,4 @@
-"""``hybrid-ctrl collect``: scripted demonstrations into one HDF5 file.
+"""``hybrid-ctrl collect``: demonstrations (by default the expert's) into one HDF5 file.
 
     hybrid-ctrl collect [--objects train|untrained|all|a,b] [--trials 10] [--out demos.h5]
                         [--workers K] [--backend local|ray] [--ray-address HOST:PORT]
@@ -23,10 +23,10 @@ from learned_prior.preprocess import build_split, describe_split
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("collect", help="record scripted demonstrations (HDF5)")
+    p = subparsers.add_parser("collect", help="record demonstrations (HDF5), by default the expert's")
     p.add_argument("--objects", default="train", help="train | untrained | all | comma-separated names")
     p.add_argument("--controller", default="expert", choices=CONTROLLERS,
-                   help="who drives the hand (default: the scripted demonstrator, whatever the scenario says)")
+                   help="who drives the hand (default: the expert, whatever the scenario says)")
     p.add_argument("--trials", type=integer(1, DRAW_STRIDE), default=10, help="successful trials per object")
     p.add_argument("--out", type=output_file((".h5", ".hdf5")), default=Path("demos.h5"))
     add_backend_args(p, "trial slots")
