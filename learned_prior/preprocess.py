@@ -151,7 +151,10 @@ def preprocess_trial(trial, cfg: PreprocessConfig = PreprocessConfig()) -> Dict[
         out[name] = resample(time, smooth, cfg.steps)
     out["labels"] = np.asarray(trial.labels, float)
     out["kept"] = np.array([a, b])
-    out["target_ahead"] = bool(getattr(trial, "attrs", {}).get("target_ahead", False))
+    # an expert's trial stores the label of each state as its commanded joints: taken unshifted
+    # when that is the target; its measured joints are still a signal to look ahead along
+    out["target_ahead"] = (bool(getattr(trial, "attrs", {}).get("target_ahead", False))
+                           and cfg.target_source == "q_commanded")
     return out
 
 

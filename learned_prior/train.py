@@ -85,7 +85,7 @@ from learned_prior.demos import load_demos, trial_id
 from learned_prior.models import STD_FLOOR
 from learned_prior.preprocess import PreprocessConfig, Samples, Split, build_split
 from learned_prior.registry import build_model, load_plugins, make_config, registered
-from learned_prior.squeeze import squeeze_columns, squeeze_fit
+from learned_prior.squeeze import CONTACT_FORCE, squeeze_columns, squeeze_fit
 from plant.config import ConfigError, check_range
 from plant.jsonio import strict, write_text_atomic
 from plant.plausibility import first_implausible, load_plausibility
@@ -120,6 +120,9 @@ class TrainConfig:
     # a checkpoint the run starts from (fine-tuning): its model, weights and input/target
     # normalisation are kept (``model`` and ``model_overrides`` are then not read)
     init_from: str = ""
+    # a sample in contact (skin total > learned_prior.squeeze.CONTACT_FORCE) weighs this many
+    # times one out of contact in the loss (1: the plain mean)
+    contact_weight: float = 1.0
 
     def settings(self) -> dict:
         d = dataclasses.asdict(self)
@@ -143,6 +146,7 @@ def check_settings(cfg: TrainConfig) -> None:
     if cfg.threads is not None:
         _integer(cfg.threads, "threads", 1, 4096)
     check_range(cfg.lr, 0.0, math.inf, "train", "lr", low_open=True)
+    check_range(cfg.contact_weight, 1.0, 1000.0, "train", "contact_weight")
     check_range(cfg.eps, 0.0, 1.0, "train", "eps", low_open=True)
     if len(cfg.betas) != 2:
         raise ConfigError("train", "betas", f"expected two numbers in [0, 1), got {cfg.betas!r}")
@@ -295,16 +299,29 @@ class _Tensors:
 
 
 class _Loss:
-    """The normalised MSE ``mean(((pred - target) / std)^2)`` with the training split's floored
-    per-joint target std, and the RMSE in rad beside it."""
+    """The normalised MSE ``mean(w_i ((pred - target) / std)^2)`` with the training split's
+    floored per-joint target std and per-sample weights ``w_i = c / mean(c)`` over the training
+    split, ``c = contact_weight`` for a sample in contact (skin total over
+    :data:`learned_prior.squeeze.CONTACT_FORCE`) and 1 otherwise (all 1: the plain mean); the
+    RMSE in rad beside it (unweighted)."""
 
-    def __init__(self, train_target: torch.Tensor):
-        std = train_target.double().std(0, unbiased=False).clamp_min(STD_FLOOR["target"])
-        self.std = std.to(train_target.dtype)
+    def __init__(self, train: "_Tensors", contact_weight: float = 1.0):
+        std = train.target.double().std(0, unbiased=False).clamp_min(STD_FLOOR["target"])
+        self.std = std.to(train.target.dtype)
+        self.contact_weight = float(contact_weight)
+        self.scale = 1.0
+        if self.contact_weight != 1.0 and len(train):
+            self.scale = 1.0 / float(self._raw_weights(train.tactile).mean())
+
+    def _raw_weights(self, tactile: torch.Tensor) -> torch.Tensor:
+        contact = torch.linalg.vector_norm(tactile, dim=2).sum(1) > CONTACT_FORCE
+        return 1.0 + (self.contact_weight - 1.0) * contact.to(tactile.dtype)
 
     def __call__(self, model, tactile, joints, labels, target, weight: Optional[float] = None) -> torch.Tensor:
         """The mean; with a ``weight`` (one DDP process's share), ``weight * sum / joints``."""
         squared = ((model(tactile, joints, labels) - target) / self.std) ** 2
+        if self.contact_weight != 1.0:
+            squared = squared * (self.scale * self._raw_weights(tactile))[:, None]
         return torch.mean(squared) if weight is None else torch.sum(squared) * (weight / squared.shape[1])
 
     @torch.inference_mode()
@@ -449,7 +466,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     check_normalization(_data_statistics(train_set) if not cfg.init_from or not hasattr(model, "normalization")
                         else model.normalization(), str(cfg.init_from or cfg.data or "training data"))
     model.to(device)
-    loss_of = _Loss(train_set.target)
+    loss_of = _Loss(train_set, cfg.contact_weight)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)
 
     settings = cfg.settings()

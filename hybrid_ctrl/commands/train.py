@@ -61,6 +61,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--target", default="q_measured", choices=("q_measured", "q_commanded"),
                    help="the joint signal 10 steps ahead to learn: measured (the paper's) or the "
                         "demonstrator's commanded targets, which hold the squeeze that makes the grip")
+    p.add_argument("--contact-weight", type=number(1.0, 1000.0, low_open=False), default=1.0,
+                   help="loss weight of a sample in contact against one out of contact (default 1: the plain mean)")
     p.add_argument("--no-labels", dest="use_labels", action="store_false",
                    help="the no-label ablation: drop the 6 property labels from the inputs")
     p.add_argument("--fc", default=None, type=_widths,
@@ -118,7 +120,7 @@ def run(args) -> int:
                       force=args.force, device=args.device, progress=args.progress, threads=args.threads,
                       preprocess=PreprocessConfig(seed=args.seed, target_source=args.target),
                       model_overrides=_overrides(args), plugins=list(args.plugins),
-                      init_from=args.init)
+                      init_from=args.init, contact_weight=args.contact_weight)
     try:
         if args.ddp > 1 and distributed.from_environment().world > 1:
             raise ValueError("--ddp: this process is already one of a torchrun group; leave --ddp out")

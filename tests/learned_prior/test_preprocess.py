@@ -120,6 +120,11 @@ def test_an_expert_labelled_trial_takes_its_targets_unshifted():
     trial.attrs = {}
     shifted = make_samples([preprocess_trial(trial, cfg)], [0], cfg)
     np.testing.assert_allclose(shifted.target, p["target_joints"][10:])
+    # its measured joints are not a label: with q_measured as the target they are looked ahead along
+    trial.attrs = {"target_ahead": True}
+    measured = PreprocessConfig(target_source="q_measured")
+    pm = preprocess_trial(trial, measured)
+    np.testing.assert_allclose(make_samples([pm], [0], measured).target, pm["target_joints"][10:])
 
 
 def test_split_is_by_trial_seeded_and_disjoint():

@@ -415,3 +415,31 @@ def test_fine_tuning_refuses_a_checkpoint_with_another_label_setting(tmp_path, s
     with pytest.raises(CheckpointError, match="use_labels"):
         train(_config(tmp_path / "tuned", epochs=1, init_from=base["best"], use_labels=False), split, layout,
               log=lambda *a: None)
+
+
+def test_the_contact_weight_weighs_in_contact_samples_and_keeps_the_mean_weight_one():
+    """w_i = c_i / mean(c) over the training split: an error only on in-contact samples costs
+    contact_weight / mean(c) times its plain mean; 1 is the plain mean."""
+    from learned_prior.preprocess import Samples
+    from learned_prior.train import _Loss, _Tensors, check_settings
+    from plant.config import ConfigError
+
+    n, taxels = 10, 4
+    tactile = np.zeros((n, taxels, 3), np.float32)
+    tactile[:4, :, 2] = 1.0  # 4 of 10 in contact (4 N)
+    target = np.zeros((n, 16))
+    target[:, 0] = np.linspace(-1, 1, n)  # a target with spread (its std normalises the loss)
+    data = _Tensors(Samples(tactile, np.zeros((n, 16)), np.zeros((n, 6)), target, np.zeros(n, int)), "cpu")
+
+    class Fixed(torch.nn.Module):  # predicts the target, off by 1 rad on joint 1 of the in-contact samples
+        def forward(self, t, j, l):
+            out = data.target.clone()
+            out[:4, 1] += 1.0
+            return out
+
+    plain, weighted = _Loss(data), _Loss(data, contact_weight=5.0)
+    args = (Fixed(), data.tactile, data.joints, data.labels, data.target)
+    mean_c = (4 * 5.0 + 6 * 1.0) / 10
+    assert float(weighted(*args)) == pytest.approx(float(plain(*args)) * 5.0 / mean_c, rel=1e-5)
+    with pytest.raises(ConfigError, match="contact_weight"):
+        check_settings(TrainConfig(contact_weight=0.5))
