@@ -169,6 +169,15 @@ def nearest_approach(q: np.ndarray, plan: ExpertPlan) -> int:
     return best
 
 
+GRASP_MEMORY = ("latched", "was_lifted", "correction", "regrips", "held_height", "carry")
+
+
+def _forget_grasp(m) -> None:
+    """Clear the memory of a grasp (:data:`GRASP_MEMORY`): after a drop, or when taking over."""
+    for name in GRASP_MEMORY:
+        m[name][:] = 0
+
+
 class StateExpert(LeafSystem):
     """Inputs ``object.state`` (13), ``hand.state`` (32: q then v), ``hand.tactile`` (3N) and,
     optionally, ``driving`` (1: whether its command drives the hand; unconnected, it does) and
@@ -298,6 +307,14 @@ class StateExpert(LeafSystem):
         top = float(obj[6]) + vertical_half_extent(self._spec, R)
         return self._hand_height - PALM_PAD_DEPTH - top
 
+    def _carry(self, m, plan: ExpertPlan, q: np.ndarray, deltas) -> int:
+        """Enter the carried lift: ``m["command"]`` becomes the base of a hold (no correction yet),
+        and the tips carry the object up to the palm from there (:meth:`_correct`)."""
+        m["correction"][:] = 0
+        self._enter(HOLD, m, plan, q, deltas)
+        m["carry"][0] = 1
+        return LIFT
+
     def _resume(self, m, plan: ExpertPlan, q: np.ndarray, touch: np.ndarray, deltas, grip, handover: np.ndarray,
                 lifted: bool) -> int:
         """The memory for taking the hand over from another controller at joints ``q``: the
@@ -306,16 +323,13 @@ class StateExpert(LeafSystem):
         ``q``: any gripping finger on the object gives the closing, the touching fingers latched
         at ``q`` (the squeeze from there); none, the approach phase whose segment passes nearest
         ``q`` (:func:`nearest_approach`)."""
-        for name in ("latched", "correction", "regrips", "held_height", "was_lifted", "carry"):
-            m[name][:] = 0
+        _forget_grasp(m)
         if lifted:  # the other controller holds the object up: keep its command (never let go), carry from there
             m["command"][:] = handover
-            self._enter(HOLD, m, plan, q, deltas)
             for f in grip:
                 if touch[f]:
                     self._latch(m, plan, f, q)
-            m["carry"][0] = m["was_lifted"][0] = 1
-            return LIFT
+            return self._carry(m, plan, q, deltas)
         m["command"][:] = q
         phase = CLOSE if touch[grip].any() else nearest_approach(q, plan)
         self._enter(phase, m, plan, q, deltas)
@@ -364,18 +378,14 @@ class StateExpert(LeafSystem):
             m["command"][:] = self._close_command(m, plan, q, grip, deltas)
             for f in set(range(NUM_FINGERS)) - set(grip):  # a finger the plan leaves out stays where it is
                 m["command"][finger_joints(f)] = q[finger_joints(f)]
-            m["correction"][:] = 0
-            phase = self._enter(HOLD, m, plan, q, deltas)  # base: the squeeze from where the fingers are
-            m["carry"][0] = 1  # carried to the palm by the tips, not along the plan's lift
-            phase = LIFT
+            phase = self._carry(m, plan, q, deltas)
         if lifted and phase >= LIFT:
             m["was_lifted"][0] = 1
         missed = phase == LIFT and not lifted and m["frac"][0] * plan.lift_height >= c.missed_lift
         if phase >= LIFT and not lifted and ((m["was_lifted"][0] and not touching.any()) or missed):
             m["drop"][0] += 1
             if m["drop"][0] >= c.drop_ticks:  # dropped: start again from where the object lies
-                m["latched"][:] = m["was_lifted"][0] = 0
-                m["correction"][:] = m["regrips"][0] = m["held_height"][0] = m["carry"][0] = 0
+                _forget_grasp(m)
                 return self._enter(PRE, m, plan, q, deltas)
         else:
             m["drop"][0] = 0

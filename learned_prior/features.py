@@ -32,7 +32,7 @@ import torch
 
 from learned_prior.checkpoint import load_checkpoint
 from learned_prior.demos import load_demos
-from learned_prior.preprocess import PreprocessConfig, preprocess_trial
+from learned_prior.preprocess import PreprocessConfig, config_from_settings, preprocess_trial
 from learned_prior.train import layout_from_demos
 from plant.config import ConfigError
 from plant.jsonio import write_json_atomic
@@ -155,9 +155,7 @@ def analyze(checkpoint, data, out, last_steps: int = 45, trials: str = "train", 
     if not getattr(model.config, "gcn", ()):
         raise ValueError(f"{checkpoint}: {model.config.name} has no graph layers to analyse")
     training = ckpt.get("training") or {}
-    pre = training.get("preprocess") or {}
-    known = set(PreprocessConfig.__dataclass_fields__)
-    cfg = PreprocessConfig(**{k: v for k, v in pre.items() if k in known})
+    cfg = config_from_settings(training.get("preprocess"))
     ids = list(demos.ids)
     if trials in ("train", "validation"):
         wanted = [t for t in training.get(f"{trials}_trials", []) if t in demos.ids]

@@ -65,6 +65,13 @@ class PreprocessConfig:
     target_source: str = "q_measured"  # target joints (the paper: the same joint signal ahead)
 
 
+def config_from_settings(settings) -> "PreprocessConfig":
+    """The preprocessing a checkpoint's training used: its stored ``training["preprocess"]``
+    settings (a mapping, or None for the defaults); keys this version does not know are ignored."""
+    known = set(PreprocessConfig.__dataclass_fields__)
+    return PreprocessConfig(**{k: v for k, v in (settings or {}).items() if k in known})
+
+
 @dataclass
 class Samples:
     """Training arrays: n samples; ``trial[i]`` indexes ``trial_ids`` of the Split."""

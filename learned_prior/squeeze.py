@@ -18,6 +18,7 @@ An object with fewer than ``min_samples`` in-contact samples, or no gripping joi
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Dict, Optional, Sequence
 
 import numpy as np
@@ -72,17 +73,15 @@ def checkpoint_squeeze(checkpoint, data, target_source: Optional[str] = None, ba
 
     from learned_prior.checkpoint import load_checkpoint
     from learned_prior.demos import load_demos
-    from learned_prior.preprocess import PreprocessConfig, build_split
+    from learned_prior.preprocess import build_split, config_from_settings
     from learned_prior.train import layout_from_demos
 
     demos = load_demos(data)
     model, ckpt = load_checkpoint(checkpoint, layout_from_demos(demos))
-    known = set(PreprocessConfig.__dataclass_fields__)
-    settings = {k: v for k, v in ((ckpt.get("training") or {}).get("preprocess") or {}).items() if k in known}
-    if target_source:
-        settings["target_source"] = target_source
-    settings["train_fraction"] = 1.0  # every trial, in one set
-    split = build_split(demos, PreprocessConfig(**settings))
+    cfg = config_from_settings((ckpt.get("training") or {}).get("preprocess"))
+    cfg = dataclasses.replace(cfg, target_source=target_source or cfg.target_source,
+                              train_fraction=1.0)  # every trial, in one set
+    split = build_split(demos, cfg)
     samples = split.train
     model.eval()
     predictions = []
@@ -93,7 +92,7 @@ def checkpoint_squeeze(checkpoint, data, target_source: Optional[str] = None, ba
                                        for a in (samples.tactile, samples.joints, samples.labels))).numpy())
     prediction = np.concatenate(predictions) if predictions else np.zeros((0, 16))
     return {"checkpoint": str(checkpoint), "data": str(data),
-            "target_source": settings.get("target_source", PreprocessConfig.target_source),
+            "target_source": cfg.target_source,
             "trials": len(split.trial_ids),
             "objects": squeeze_fit(prediction, samples.joints, samples.target, samples.tactile,
                                    split.objects_of(samples))}
