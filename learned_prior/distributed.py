@@ -18,6 +18,7 @@ batch is empty runs one sample with weight 0, so every process joins every all-r
 
 from __future__ import annotations
 
+import gc
 import os
 import pickle
 import socket
@@ -72,8 +73,16 @@ def join(group: Group, device: torch.device) -> None:
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo", rank=group.rank, world_size=group.world)
 
 
-def leave(group: Group) -> None:
+def leave(group: Group, finished: bool = True) -> None:
+    """Leave the process group. Drop every DistributedDataParallel wrapper first: its reducer
+    holds the group, and a gloo group freed later, by the garbage collector after a peer has
+    exited, blocks forever joining its threads. A run that ``finished`` waits at a barrier so no
+    process leaves while another still talks to it; one that raised does not (its peers may
+    never reach the barrier, and :func:`spawn` stops them)."""
     if group.world > 1 and dist.is_initialized():
+        gc.collect()  # a DDP wrapper sits in reference cycles: free its reducer while the group lives
+        if finished:
+            dist.barrier()
         dist.destroy_process_group()
 
 

@@ -521,6 +521,7 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
     epochs_run = 0
     distributed.join(ddp, device)
     net = distributed.wrap(model, ddp, device)  # model itself in one process
+    finished = False
     try:
         for epoch in range(start, cfg.epochs + 1):
             began = time.perf_counter()
@@ -575,10 +576,12 @@ def train(cfg: TrainConfig, split: Optional[Split] = None, layout=None, log=prin
                 said = f", squeeze slope {min(slopes):.2f}-{max(slopes):.2f}" if slopes else ""
                 log(f"epoch {epoch}/{cfg.epochs}: train {train_loss:.6g} val {val_loss:.6g} "
                     f"(rmse {val_rmse:.4g} rad{said}){' *' if improved else ''} [{row['seconds']:.1f} s]")
+        finished = True
     finally:
         if writer is not None:
             writer.close()
-        distributed.leave(ddp)
+        net = None  # the DDP wrapper goes before the process group it holds
+        distributed.leave(ddp, finished)
     return strict({"model": cfg.model, "processes": ddp.world, "use_labels": cfg.use_labels,
                    "layout": layout_info(layout), "parameters": sum(p.numel() for p in model.parameters()),
                    "device": str(device), "epochs_run": epochs_run, "last_epoch": start - 1 + epochs_run,
