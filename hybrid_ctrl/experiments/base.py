@@ -1,0 +1,128 @@
+"""What every experiment of ``hybrid-ctrl experiment`` shares: its run settings, cached trial
+batches and the result it writes.
+
+An experiment is a module with ``NAME``, ``TITLE``, ``PAPER`` (the section of the paper it
+reproduces) and ``run(run: ExperimentRun) -> dict``. ``run`` returns :func:`result`'s dict;
+:func:`write_result` puts it in ``<out>/<NAME>/result.json``, where ``hybrid-ctrl report``
+finds it. Every trial batch goes through :meth:`ExperimentRun.trials`, which appends each
+finished trial to ``<out>/<NAME>/trials/<batch>.jsonl`` (:func:`hybrid_ctrl.trials.run_trials`'
+partial file): a rerun of the same command takes the trials that file holds and runs only the
+rest, so an interrupted experiment loses at most the trials in flight.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+from hybrid_ctrl.parallel import Backend
+from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.trials import run_trials, wilson_interval
+from plant.config import check_name
+from plant.jsonio import strict, write_json_atomic
+
+RESULT_FILE = "result.json"
+
+
+@dataclass
+class ExperimentRun:
+    """One invocation's settings. ``out``: the report folder (each experiment writes into
+    ``out/NAME``); ``quick``: fewer trials, the same tables; ``seed``: the first trial seed
+    (each batch adds its own offset, so batches never share pose draws)."""
+
+    out: Path
+    quick: bool = False
+    backend: Backend | int = 1
+    progress: bool = True
+    seed: int = 2300
+    catalog: Optional[str] = None  # a user catalog (the untrained experiment's second table)
+    commands: List[str] = field(default_factory=list)  # filled by the command line: how it ran
+
+    def folder(self, name: str) -> Path:
+        path = Path(self.out) / name
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+
+    def size(self, quick: int, full: int) -> int:
+        """``quick`` in a --quick run, else ``full``."""
+        return quick if self.quick else full
+
+    def trials(self, experiment: str, batch: str, scenario: Scenario, objects: Sequence[str], trials: int,
+               seed: int) -> List[dict]:
+        """Rows of ``trials`` trials per object (:func:`hybrid_ctrl.trials.run_trials`), cached in
+        ``out/<experiment>/trials/<batch>.jsonl``: trials already there are not run again."""
+        check_name(batch, "experiment", "batch")
+        cache = self.folder(experiment) / "trials" / f"{batch}.jsonl"
+        return run_trials(scenario, list(objects), trials, seed, self.backend, self.progress,
+                          f"{experiment}: {batch}", cache)
+
+
+def rate(rows: Sequence[dict]) -> dict:
+    """Successes, trials, rate and 95 % Wilson interval of ``rows``."""
+    n = len(rows)
+    k = sum(bool(r["success"]) for r in rows)
+    lo, hi = wilson_interval(k, n)
+    return {"successes": k, "trials": n, "rate": k / n if n else None, "interval_95": [lo, hi]}
+
+
+def fraction(cell: dict) -> str:
+    """``k/n (rate, lo-hi)`` of a :func:`rate` dict, as a table cell."""
+    if not cell["trials"]:
+        return "-"
+    lo, hi = cell["interval_95"]
+    return f"{cell['successes']}/{cell['trials']} ({cell['rate']:.2f}, {lo:.2f}-{hi:.2f})"
+
+
+def mean_sd(values: Sequence[Optional[float]]) -> dict:
+    """Mean and sample standard deviation of the values present (None skipped)."""
+    xs = [float(v) for v in values if v is not None]
+    if not xs:
+        return {"mean": None, "sd": None, "n": 0}
+    mean = sum(xs) / len(xs)
+    sd = (sum((x - mean) ** 2 for x in xs) / (len(xs) - 1)) ** 0.5 if len(xs) > 1 else 0.0
+    return {"mean": mean, "sd": sd, "n": len(xs)}
+
+
+def pm(cell: dict, digits: int = 2) -> str:
+    """``mean +- sd`` of a :func:`mean_sd` dict, as a table cell."""
+    return "-" if cell["mean"] is None else f"{cell['mean']:.{digits}f} +- {cell['sd']:.{digits}f}"
+
+
+@dataclass
+class Table:
+    """One table of the report. ``rows`` hold cells as shown (text or numbers); ``paper`` names
+    the paper's numbers it sits beside (a key of ``paper.yaml``); ``verdict`` is the one line
+    on where we are ahead and where behind."""
+
+    title: str
+    columns: List[str]
+    rows: List[List[Any]]
+    verdict: str = ""
+    paper: str = ""
+    notes: List[str] = field(default_factory=list)
+
+
+def result(name: str, title: str, paper: str, run: ExperimentRun, tables: Sequence[Table], numbers: Dict,
+           figures: Sequence[str] = (), seeds: Optional[Dict] = None, started: Optional[float] = None) -> dict:
+    """An experiment's result: its tables, figures (file names in its folder), every number
+    (JSON), the seeds and the commands that produced it."""
+    return strict({
+        "name": name, "title": title, "paper": paper, "quick": run.quick,
+        "tables": [asdict(t) for t in tables], "figures": list(figures), "numbers": numbers,
+        "seeds": seeds or {"first": run.seed}, "commands": list(run.commands),
+        "wall_s": round(time.time() - started, 1) if started is not None else None,
+    })
+
+
+def write_result(run: ExperimentRun, value: dict) -> Path:
+    path = run.folder(value["name"]) / RESULT_FILE
+    write_json_atomic(path, value)
+    return path
+
+
+def read_results(out: Path | str) -> List[dict]:
+    """Every experiment's result under ``out``, in folder name order."""
+    return [json.loads(p.read_text()) for p in sorted(Path(out).glob(f"*/{RESULT_FILE}"))]
