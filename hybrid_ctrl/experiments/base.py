@@ -19,9 +19,11 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
 from hybrid_ctrl.parallel import Backend
-from hybrid_ctrl.scenario import Scenario
+from hybrid_ctrl.scenario import Scenario, load_scenario, validate
 from hybrid_ctrl.trials import run_trials, wilson_interval
 from plant.config import check_name
+from plant.objects import load_catalog
+from sims import scenario_path as sims_path
 from plant.jsonio import strict, write_json_atomic
 
 RESULT_FILE = "result.json"
@@ -58,6 +60,28 @@ class ExperimentRun:
         cache = self.folder(experiment) / "trials" / f"{batch}.jsonl"
         return run_trials(scenario, list(objects), trials, seed, self.backend, self.progress,
                           f"{experiment}: {batch}", cache)
+
+
+CONTROLLERS = ("hybrid", "policy", "demonstrator")
+CONTROLLER_NAMES = {"hybrid": "hybrid (policy behind the filter)", "policy": "policy alone",
+                    "demonstrator": "demonstrator (state-feedback expert)"}
+
+
+def controller_scenario(name: str, catalog: Optional[str] = None) -> Scenario:
+    """The shipped scenario of a compared controller: ``hybrid`` (sims/default.yaml, the
+    shipped policy behind the filter), ``policy`` (the same without the filter) or
+    ``demonstrator`` (sims/expert.yaml: the state-feedback expert, no filter)."""
+    if name not in CONTROLLERS:
+        raise KeyError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
+    scenario = load_scenario(sims_path("expert") if name == "demonstrator" else None, check=False)
+    if name == "policy":
+        scenario.safety.enabled = False
+    if catalog:
+        scenario.station.catalog = str(catalog)
+        names = load_catalog(scenario.station.catalog).names()
+        if scenario.station.object not in names:  # trials set the object; validation needs one of its own
+            scenario.station.object = names[0]
+    return validate(scenario, f"experiment controller {name}")
 
 
 def rate(rows: Sequence[dict]) -> dict:
