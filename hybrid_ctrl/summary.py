@@ -236,7 +236,30 @@ def _sim_fields(hd: HybridDiagram, context, normal_total: np.ndarray) -> dict:
         "soft": spec.soft,
         "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,
         "compression_final_mm": float(penetration[-1] * 1e3) if spec.soft else None,
+        "traces": traces(hd.log_times(context), normal_total, penetration * 1e3 if spec.soft else None),
     }
+
+
+TRACE_PERIOD = 0.1  # s, the sampling of the traces a summary carries (batch rows keep them: 10 per s)
+
+
+def traces(times: np.ndarray, normal_total: np.ndarray, compression_mm: Optional[np.ndarray] = None,
+           period: float = TRACE_PERIOD) -> dict:
+    """The skin's total normal force (N) and, for a soft object, its compression (mm) over the
+    episode, each the largest value in every ``period`` s window (so a peak is never sampled
+    away): ``{"period", "total_normal_force": [...], "compression_mm": [...] or None}``."""
+    times = np.asarray(times, dtype=float)
+    if times.size == 0:
+        return {"period": period, "total_normal_force": [], "compression_mm": None}
+    bins = np.minimum((times / period).astype(int), int(times[-1] / period))
+    edges = np.flatnonzero(np.diff(bins)) + 1
+    starts = np.concatenate([[0], edges])
+
+    def window_max(values):
+        return [round(float(v), 4) for v in np.maximum.reduceat(np.asarray(values, dtype=float), starts)]
+
+    return {"period": period, "total_normal_force": window_max(normal_total),
+            "compression_mm": window_max(compression_mm) if compression_mm is not None else None}
 
 
 def _hardware_fields(hd: HybridDiagram, context) -> dict:

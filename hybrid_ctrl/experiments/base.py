@@ -12,6 +12,7 @@ rest, so an interrupted experiment loses at most the trials in flight.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -42,6 +43,9 @@ class ExperimentRun:
     seed: int = 2300
     catalog: Optional[str] = None  # a user catalog (the untrained experiment's second table)
     commands: List[str] = field(default_factory=list)  # filled by the command line: how it ran
+    # smoke runs and tests: at most this many objects per batch, episodes this long (s)
+    max_objects: Optional[int] = None
+    duration: Optional[float] = None
 
     def folder(self, name: str) -> Path:
         path = Path(self.out) / name
@@ -52,12 +56,19 @@ class ExperimentRun:
         """``quick`` in a --quick run, else ``full``."""
         return quick if self.quick else full
 
+    def objects(self, names: Sequence[str]) -> List[str]:
+        """``names``, cut to ``max_objects`` when that is set."""
+        return list(names)[:self.max_objects] if self.max_objects else list(names)
+
     def trials(self, experiment: str, batch: str, scenario: Scenario, objects: Sequence[str], trials: int,
                seed: int) -> List[dict]:
         """Rows of ``trials`` trials per object (:func:`hybrid_ctrl.trials.run_trials`), cached in
         ``out/<experiment>/trials/<batch>.jsonl``: trials already there are not run again."""
         check_name(batch, "experiment", "batch")
         cache = self.folder(experiment) / "trials" / f"{batch}.jsonl"
+        if self.duration is not None:
+            scenario = copy.deepcopy(scenario)
+            scenario.duration = float(self.duration)
         return run_trials(scenario, list(objects), trials, seed, self.backend, self.progress,
                           f"{experiment}: {batch}", cache)
 
