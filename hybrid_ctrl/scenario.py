@@ -17,8 +17,9 @@ labels than the object's, as ``safety.labels_override`` does for the filter (the
 configured by ``policy``: :class:`learned_prior.config.PolicyConfig`) instead of the scripted demonstrator;
 ``station_type: hardware`` drives the hand over LCM (``hardware``: channels, rates, watchdog,
 see :class:`plant.hardware_station.HardwareConfig`) instead of the sim station; ``emulator``
-is read by ``hybrid-ctrl emulate-hardware`` only. Paths (``safety.limits``, like
-``station.catalog``) are relative to the working directory.
+is read by ``hybrid-ctrl emulate-hardware`` only; ``station.pull``
+(:class:`plant.object_pull.ObjectPullConfig`) pulls the object during the hold (sim only).
+Paths (``safety.limits``, like ``station.catalog``) are relative to the working directory.
 """
 
 
@@ -35,6 +36,7 @@ from learned_prior.config import PolicyConfig, policy_checkpoint, validate_polic
 from plant.config import ConfigError, bounded, check_ranges, load_typed
 from plant.hardware_emulator import EmulatorConfig
 from plant.hardware_station import HardwareConfig
+from plant.object_pull import DIRECTIONS
 from plant.objects import SHAPES, ObjectSpec, labels_from_names, load_catalog
 from plant.skin_layout import available_layouts
 from plant.station import CONTACT_MODELS, StationConfig
@@ -146,7 +148,26 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     if scenario.controller == "expert" and scenario.takeover > 0:
         raise ConfigError(source, "takeover", f"the expert already drives (controller: expert), got {scenario.takeover}")
     _validate_scripted(scenario.scripted, source)
+    _validate_pull(scenario, source)
     return scenario
+
+
+def _validate_pull(scenario: Scenario, source: str) -> None:
+    """``station.pull``: a known direction; when enabled, the sim station and an onset before
+    the episode's end (its ranges are :func:`plant.config.check_ranges`')."""
+    pull = scenario.station.pull
+    if pull.direction not in DIRECTIONS:
+        raise ConfigError(source, "station.pull.direction",
+                          f"unknown direction {pull.direction!r}; known: {', '.join(DIRECTIONS)}")
+    if not pull.enabled:
+        return
+    if scenario.station_type != "sim":
+        raise ConfigError(source, "station.pull.enabled",
+                          f"needs the sim station (a force on the simulated object), got station_type "
+                          f"{scenario.station_type!r}")
+    if pull.onset >= scenario.duration:
+        raise ConfigError(source, "station.pull.onset",
+                          f"must be before the episode's end (duration {scenario.duration} s), got {pull.onset}")
 
 
 def _validate_scripted(scripted: ScriptedGraspConfig, source: str) -> None:

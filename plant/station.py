@@ -17,6 +17,9 @@ object.penetration           1   deepest penetration of the hand into the object
 contact_results, query_object, body_poses: the plant's and scene graph's own outputs
 =========================  ====  =====================================================
 
+With ``pull.enabled`` an :class:`plant.object_pull.ObjectPull` drives the plant's
+``applied_spatial_force`` input: a force at the object's centre of mass during a window.
+
 World frame: the desk top is z = 0; the hand root is at (0, 0, hand_height), rotated +90 deg
 about y, so the fingers point along +x and the pads face down (-z).
 """
@@ -45,6 +48,7 @@ from plant.allegro_figures import NUM_JOINTS
 from plant.config import bounded
 from plant.hand_model import HandContact, HandIndexing, PdGains, add_hand
 from plant.meshcat_skin import add_meshcat
+from plant.object_pull import ObjectPullConfig, add_object_pull, pull_direction
 from plant.objects import ObjectSpec, add_object, load_catalog
 from plant.skin_layout import load_layout
 from plant.tactile_skin import SkinConfig, TactileSkin
@@ -73,6 +77,7 @@ class StationConfig:
     skin: SkinConfig = field(default_factory=SkinConfig)
     gains: PdGains = field(default_factory=PdGains)
     hand_contact: HandContact = field(default_factory=HandContact)
+    pull: ObjectPullConfig = field(default_factory=ObjectPullConfig)  # a force on the object (disturbance test)
 
 
 def hand_root_pose(hand_height: float) -> RigidTransform:
@@ -210,6 +215,8 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
         raise ValueError(f"contact_model {config.contact_model!r}: known: {', '.join(CONTACT_MODELS)}")
     if not (np.isfinite(config.desk_hydroelastic_modulus) and config.desk_hydroelastic_modulus > 0):
         raise ValueError(f"desk_hydroelastic_modulus: expected a positive number (Pa), got {config.desk_hydroelastic_modulus!r}")
+    if config.pull.enabled:
+        pull_direction(config.pull.direction)  # an unknown direction fails before anything is built
     spec = object_spec or load_catalog(config.catalog or None).get(config.object)
     layout = load_layout(config.skin_layout)
     plant, scene_graph = AddMultibodyPlant(
@@ -242,6 +249,9 @@ def add_sim_station(builder: DiagramBuilder, config: StationConfig, object_spec:
     penetration = builder.AddNamedSystem("object_penetration", ObjectPenetration(plant, object_body, hand))
     builder.Connect(scene_graph.get_query_output_port(), penetration.get_input_port())
     station.systems.update(sanitizer=sanitizer, state_map=state_map, penetration=penetration)
+    pull = add_object_pull(builder, plant, object_body, config.pull)
+    if pull is not None:
+        station.systems["pull"] = pull
     return station
 
 
