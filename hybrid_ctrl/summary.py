@@ -6,9 +6,10 @@ and hardest taxel, the safety filter's figures against the label class's total l
 (:func:`safety_summary`), the policy's (:func:`policy_summary`) and the excursions over 1.1x
 the limit (:func:`hybrid_ctrl.excursions.force_excursions`). A sim run adds the object's
 initial and final pose, its lift, the success verdict (:mod:`hybrid_ctrl.success`), the
-compression of soft objects (the deepest penetration of the hand into the object, mm) and the
-contact force the skin could not see; a hardware run adds the loop's jitter, the faults and the
-commands sent.
+compression of soft objects (the deepest penetration of the hand into the object, mm), the
+contact force the skin could not see and, with ``station.pull`` enabled, the ``pull`` block
+(:func:`pull_summary`; ``null`` without a pull); a hardware run adds the loop's jitter, the
+faults and the commands sent.
 
 Written JSON is strict: a value that does not exist or is not finite is ``null``.
 """
@@ -25,7 +26,7 @@ from hybrid_ctrl.diagram import HybridDiagram
 from hybrid_ctrl.excursions import force_excursions
 from hybrid_ctrl.expert import PHASES
 from hybrid_ctrl.scenario import Scenario, policy_checkpoint
-from hybrid_ctrl.success import evaluate_grasp
+from hybrid_ctrl.success import MAX_PALM_DISTANCE, evaluate_grasp
 from learned_prior.policy import STATUS_HOLDS, STATUS_UPDATES
 from plant import ports
 from plant.allegro_figures import PARTS
@@ -33,6 +34,7 @@ from plant.config import ConfigError
 from plant.jsonio import write_json_atomic
 from plant.labels import label_names_of
 from plant.meshcat_skin import save_recording
+from plant.object_pull import ObjectPullConfig, pull_direction
 from plant.objects import ObjectSpec
 from plant.watchdog import reason_names
 from safety_qp.limits import ALL_KEYS, class_key
@@ -215,6 +217,52 @@ def driver_summary(scenario: Scenario, times: np.ndarray, phase: Optional[np.nda
     return out
 
 
+PULL_WATCH = 0.5  # s after the pull's end over which its displacement is measured
+
+
+def pull_summary(spec: ObjectSpec, pull: ObjectPullConfig, hand_height: float, times: np.ndarray,
+                 pose: np.ndarray, success: bool) -> dict:
+    r"""The summary's ``pull`` block of a run with a pull enabled (``station.pull``).
+
+    ``times`` (T,) s and ``pose`` (7, T) ``[qw qx qy qz x y z]`` are the object's logged pose at
+    the control steps; ``success`` the verdict at the episode's end. The onset sample k0 is the
+    last one at or before the onset (the state the pull starts from: the force first acts in
+    the plant step that begins at the onset). Over the samples k with t_onset <= t_k <=
+    t_onset + duration + :data:`PULL_WATCH`, with :math:`\Delta p_k = p_k - p_{k0}` and
+    :math:`\hat d` the pull's direction:
+
+    - ``held_at_onset``: at k0 the object is off the desk and within the success distance of
+      the palm (:mod:`hybrid_ctrl.success`: bottom above the desk by more than 3 mm, top
+      within :data:`hybrid_ctrl.success.MAX_PALM_DISTANCE` of the palm's pad surface);
+    - ``max_displacement``: :math:`\max_k \lVert \Delta p_k \rVert` (m);
+    - ``max_displacement_along_pull``: :math:`\max_k \Delta p_k \cdot \hat d` (m);
+    - ``final_displacement``: :math:`\lVert p_{T-1} - p_{k0} \rVert` at the episode's end (m);
+    - ``recovered``: ``success`` and ``held_at_onset`` (a grasp it never had is no recovery).
+
+    The measured entries are None when the run ended before the onset."""
+    direction = pull_direction(pull.direction)
+    out = {"direction": pull.direction, "axis": direction.tolist(), "magnitude": float(pull.magnitude),
+           "onset": float(pull.onset), "duration": float(pull.duration), "held_at_onset": None,
+           "onset_palm_distance": None, "max_displacement": None, "max_displacement_along_pull": None,
+           "final_displacement": None, "recovered": None}
+    times = np.asarray(times, float)
+    eps = 1e-9
+    before = np.flatnonzero(times <= pull.onset + eps)
+    if not before.size or times[-1] < pull.onset - eps:
+        return out
+    k0 = int(before[-1])
+    grasp = evaluate_grasp(spec, pose[4:7, k0], pose[:4, k0], hand_height)
+    held = bool(grasp.off_desk and grasp.palm_distance < MAX_PALM_DISTANCE)
+    window = (times >= times[k0] - eps) & (times <= pull.onset + pull.duration + PULL_WATCH + eps)
+    delta = pose[4:7, window] - pose[4:7, k0:k0 + 1]
+    out.update(held_at_onset=held, onset_palm_distance=float(grasp.palm_distance),
+               max_displacement=float(np.linalg.norm(delta, axis=0).max()),
+               max_displacement_along_pull=float((direction @ delta).max()),
+               final_displacement=float(np.linalg.norm(pose[4:7, -1] - pose[4:7, k0])),
+               recovered=bool(success and held))
+    return out
+
+
 def _sim_fields(hd: HybridDiagram, context, normal_total: np.ndarray) -> dict:
     spec, st = hd.spec, hd.scenario.station
     obj = hd.log(ports.OBJECT_STATE, context)
@@ -223,6 +271,9 @@ def _sim_fields(hd: HybridDiagram, context, normal_total: np.ndarray) -> dict:
     x, y, yaw = hd.object_pose
     unsensed = hd.log(ports.HAND_UNSENSED_EXTERNAL_FORCE, context) \
         if ports.HAND_UNSENSED_EXTERNAL_FORCE in hd.logs else None
+    grasp = evaluate_grasp(spec, final_q[4:7], final_q[:4], st.hand_height)
+    pull = pull_summary(spec, st.pull, st.hand_height, hd.log_times(context), obj[:7], grasp.success) \
+        if st.pull.enabled else None
     return {
         "trial": hd.trial,
         "seed": hd.scenario.randomization.seed,
@@ -231,11 +282,12 @@ def _sim_fields(hd: HybridDiagram, context, normal_total: np.ndarray) -> dict:
         "final_pose": {"xyz": final_q[4:7].tolist(), "quaternion_wxyz": final_q[:4].tolist(),
                        "tilt_deg": quat_tilt_deg(final_q[:4])},
         "lift": float(final_q[6] - spec.half_height),
-        **evaluate_grasp(spec, final_q[4:7], final_q[:4], st.hand_height).as_dict(),
+        **grasp.as_dict(),
         **unsensed_summary(unsensed, hd.layout.body_names, normal_total),
         "soft": spec.soft,
         "compression_peak_mm": float(penetration.max() * 1e3) if spec.soft else None,
         "compression_final_mm": float(penetration[-1] * 1e3) if spec.soft else None,
+        "pull": pull,
     }
 
 

@@ -25,7 +25,8 @@ from plant.objects import load_catalog
 TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_distance", "orientation_error_deg",
               "peak_total_normal_force", "final_total_normal_force", "peak_taxel_normal_force", "compression_peak_mm",
               "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor", "peak_all_contact_force",
-              "safety_total_limit", "safety_max_force_ratio", "safety_clamped_fraction", "safety_excursions")
+              "safety_total_limit", "safety_max_force_ratio", "safety_clamped_fraction", "safety_excursions",
+              "pull")  # pull: the summary's pull block (hybrid_ctrl.summary.pull_summary), None without a pull
 LONG_EXCURSION_STEPS = 2  # an excursion over 1.1x the class limit lasting more than this many ticks is "long"
 
 
