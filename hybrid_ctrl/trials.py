@@ -17,7 +17,9 @@ from typing import List, Sequence
 from tqdm import tqdm
 
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.parallel import Backend, as_completed, pack, parallel_map
+from pydrake.common.yaml import yaml_dump_typed
+
+from hybrid_ctrl.parallel import Backend, as_completed, parallel_map
 from hybrid_ctrl.scenario import Scenario
 from plant.jsonio import strict
 from plant.objects import load_catalog
@@ -63,9 +65,13 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(path.name + ".partial.jsonl")
 
 
-def _task_key(task) -> str:
-    """A trial's identity: its scenario (as YAML, seed and object included) and index."""
-    return hashlib.sha256(repr(pack(task)).encode()).hexdigest()[:32]
+def task_key(task) -> str:
+    """A trial's identity: its scenario's fields that differ from the defaults (as YAML; seed and
+    object included) and its index. A field a later version adds, left at its default, keeps
+    the key, so finished trials stay valid across such versions; any changed value is a new key."""
+    scenario, trial = task
+    text = yaml_dump_typed(scenario, defaults=Scenario())
+    return hashlib.sha256(repr((text, trial)).encode()).hexdigest()[:32]
 
 
 def _read_partial(path: Path) -> dict:
@@ -96,7 +102,7 @@ def run_trials(scenario: Scenario, objects: Sequence[str], trials: int, seed: in
     if partial is None:
         return parallel_map(run_trial, tasks, backend, progress, desc, "trial")
     partial = Path(partial)
-    keys = [_task_key(task) for task in tasks]
+    keys = [task_key(task) for task in tasks]
     done = _read_partial(partial)
     rows: List = [done.get(key) for key in keys]
     todo = [i for i, row in enumerate(rows) if row is None]

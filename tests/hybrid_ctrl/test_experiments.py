@@ -109,3 +109,19 @@ def test_the_experiment_command_refuses_a_bad_catalog_before_running(tmp_path, c
     assert main(["experiment", "untrained", "--quick", "--catalog", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "c.yaml" in capsys.readouterr().err
     assert main(["report", str(tmp_path / "missing")]) == 2
+
+
+def test_a_trials_key_holds_only_what_differs_from_the_defaults():
+    import copy
+
+    from hybrid_ctrl.scenario import Scenario
+    from hybrid_ctrl.trials import task_key
+    plain = Scenario()
+    assert task_key((plain, 0)) == task_key((copy.deepcopy(plain), 0))
+    assert task_key((plain, 0)) != task_key((plain, 1))
+    longer = copy.deepcopy(plain)
+    longer.duration = 3.0
+    assert task_key((longer, 0)) != task_key((plain, 0))
+    nested = copy.deepcopy(plain)
+    nested.safety.horizon = plain.safety.horizon + 1
+    assert task_key((nested, 0)) != task_key((plain, 0))
