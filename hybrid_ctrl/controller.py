@@ -20,7 +20,10 @@ it never knows which one it drives.
 
 The labels the filter gets: the object's (from the catalog), or
 ``scenario.safety.labels_override`` (the wrong-label test); with an override the filter uses
-that label row of the limits table alone, without the object's per-name overrides. The labels
+that label row of the limits table alone, without the object's per-name overrides. Either way
+they come from the ``labels`` constant source into the filter's ``labels`` input port, which
+reads them every tick: a label estimator's probabilities may take the source's place
+(:mod:`safety_qp.row_in_force` says which row they put in force). The labels
 the controller plans with: the object's, or ``scenario.controller_labels_override``
 (:func:`planning_spec`). The two overrides are independent, so the paper's wrong-label test is
 "controller told wrong labels, filter told the true ones".
@@ -110,7 +113,9 @@ def labels_ahead(scenario: Scenario) -> bool:
 
 
 def load_safety_limits(scenario: Scenario) -> LimitsTable:
-    """The limits table the scenario's filter uses (the shipped one when ``safety.limits`` is empty)."""
+    """The limits table the scenario's filter uses (the shipped one when ``safety.limits`` is
+    empty): the one table :func:`safety_qp.limits.load_limits` keeps for that file, the same
+    object scenario validation and the filter got (the file is parsed once)."""
     return load_limits(scenario.safety.limits or None)
 
 

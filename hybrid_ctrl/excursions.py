@@ -1,6 +1,6 @@
 r"""Excursions of the skin's total normal force over a multiple of the total limit, and how they start.
 
-With :math:`r_t = \sum_p F_{p,t} / T` the total normal force over the limit at control step t
+With :math:`r_t = \sum_p F_{p,t} / T_t` the total normal force over the limit at control step t
 (parts p: index, middle, ring, thumb, palm), an excursion is a maximal run of steps
 :math:`k..e` with :math:`r_t > \theta` (``threshold``, 1.1: the safety goal). For each one:
 the ratio the step before (``before``), at onset and at its peak, the steps from onset to peak
@@ -17,15 +17,17 @@ from typing import List, Sequence
 import numpy as np
 
 
-def force_excursions(part_forces: np.ndarray, limit: float, parts: Sequence[str], times: np.ndarray,
+def force_excursions(part_forces: np.ndarray, limit, parts: Sequence[str], times: np.ndarray,
                      threshold: float = 1.1, absent: float = 0.05, present: float = 0.5) -> List[dict]:
     """Excursions of ``part_forces`` (T, P) summed over parts, over ``threshold`` x ``limit``
-    (module docstring); ``times`` (T,) s. An excursion under way at the first step has no
-    step before it: ``before`` and the risers are then None / empty."""
+    (module docstring); ``limit``: N, one value or (T,) the limit in force at each step;
+    ``times`` (T,) s. An excursion under way at the first step has no step before it:
+    ``before`` and the risers are then None / empty."""
     forces = np.asarray(part_forces, dtype=float)
-    if not limit > 0 or forces.size == 0:
+    limit = np.asarray(limit, dtype=float)
+    if not np.all(limit > 0) or forces.size == 0:
         return []
-    ratio = forces.sum(1) / float(limit)
+    ratio = forces.sum(1) / limit
     over = ratio > threshold
     out = []
     k, n = 0, len(ratio)

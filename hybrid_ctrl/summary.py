@@ -2,13 +2,13 @@
 
 Every run reports what both stations measure: the object and its labels, the controller, the
 real-time factor, the skin's peak and final total normal force (sum of the taxel normals, N)
-and hardest taxel, the safety filter's figures against the label class's total limit
-(:func:`safety_summary`), the policy's (:func:`policy_summary`) and the excursions over 1.1x
-the limit (:func:`hybrid_ctrl.excursions.force_excursions`). A sim run adds the object's
-initial and final pose, its lift, the success verdict (:mod:`hybrid_ctrl.success`), the
-compression of soft objects (the deepest penetration of the hand into the object, mm) and the
-contact force the skin could not see; a hardware run adds the loop's jitter, the faults and the
-commands sent.
+and hardest taxel, the safety filter's figures against the total limit of the row it reports
+in force (:func:`safety_summary`; with the filter off, the row it would use), the policy's
+(:func:`policy_summary`) and the excursions over 1.1x the limit
+(:func:`hybrid_ctrl.excursions.force_excursions`). A sim run adds the object's initial and
+final pose, its lift, the success verdict (:mod:`hybrid_ctrl.success`), the compression of
+soft objects (the deepest penetration of the hand into the object, mm) and the contact force
+the skin could not see; a hardware run adds the loop's jitter, the faults and the commands sent.
 
 Written JSON is strict: a value that does not exist or is not finite is ``null``.
 """
@@ -35,8 +35,9 @@ from plant.labels import label_names_of
 from plant.meshcat_skin import save_recording
 from plant.objects import ObjectSpec
 from plant.watchdog import reason_names
-from safety_qp.limits import ALL_KEYS, class_key
-from safety_qp.system import STATUS_CLAMPED, STATUS_FALLBACKS, STATUS_SOLVER
+from safety_qp.row_in_force import describe, row_in_force
+from safety_qp.system import (STATUS_CLAMPED, STATUS_CLASS, STATUS_FALLBACKS, STATUS_LIMIT, STATUS_PLAUSIBLE,
+                              STATUS_SOLVER)
 
 FINGER_FORCE_ORDER = PARTS  # per-part force columns: index, middle, ring, thumb, palm
 
@@ -73,26 +74,49 @@ def write_outputs(summary: dict, out_dir: Optional[Path | str], meshcat=None) ->
     write_json_atomic(out / SUMMARY_NAME, summary)
 
 
+def limits_in_force(scenario: Scenario, handles: ControllerHandles, status: Optional[np.ndarray], steps: int):
+    """``(class index, plausible bitmask, total limit at the last step, (steps,) total limit
+    per step)`` of the row in force: as the filter's ``status`` log (8, T) reports it (a step
+    before its first tick takes the first tick's row); with no filter (or no tick logged) the
+    row it would use for the labels (:func:`safety_qp.row_in_force.row_in_force` on the
+    scenario's limits table)."""
+    if status is not None and status.shape[1] == steps:
+        known = np.flatnonzero(np.isfinite(status[STATUS_LIMIT]))  # ticks that chose a row (not before the first)
+        if known.size:  # after its first tick the status always holds a row (a held tick keeps it)
+            limit = status[STATUS_LIMIT].copy()
+            limit[:known[0]] = limit[known[0]]
+            last = known[-1]
+            return (int(status[STATUS_CLASS, last]), int(status[STATUS_PLAUSIBLE, last]), float(limit[last]), limit)
+    row, index, plausible = row_in_force(load_safety_limits(scenario), handles.label_values,
+                                         handles.limits_object, scenario.safety.label_confidence)
+    return index, plausible, float(row.total_max), np.full(steps, float(row.total_max))
+
+
 def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHandles,
-                   normal_total: np.ndarray, status: Optional[np.ndarray]) -> dict:
+                   normal_total: np.ndarray, status: Optional[np.ndarray], in_force: Optional[tuple] = None) -> dict:
     """The summary's safety fields.
 
-    ``normal_total``: (T,) measured total normal force at the control steps; ``status``: (7, T)
-    the filter's status at the same steps (None: safety disabled).
-    ``safety_max_force_ratio`` is max over the steps of measured total / the total limit of the
-    labels' row (the row the filter uses; with safety disabled, the row it would use), so runs
-    with and without the filter compare."""
-    key = class_key(handles.label_values)
-    row = load_safety_limits(scenario).row(key, handles.limits_object)
+    ``normal_total``: (T,) measured total normal force at the control steps; ``status``: (8, T)
+    the filter's status at the same steps (None: safety disabled). The row is the one the
+    filter reports (:func:`limits_in_force`): ``safety_limits_row`` its class key, or
+    ``cautious`` for the cautious row of uncertain labels, ``safety_limits_class_index`` and
+    ``safety_limits_plausible`` (the class keys of its bitmask) as on the status port, and
+    ``safety_total_limit`` its total limit, all at the last tick. ``safety_max_force_ratio`` is
+    max over the steps of measured total / the total limit in force at that step (with safety
+    disabled, the row the filter would use), so runs with and without the filter compare.
+    ``in_force``: :func:`limits_in_force`'s answer where the caller has it."""
     normal_total = np.asarray(normal_total, float)
+    index, plausible, total_limit, limits = in_force or limits_in_force(scenario, handles, status, normal_total.size)
+    name, plausible_keys = describe(index, plausible)
     out = {
         "safety_enabled": bool(scenario.safety.enabled),
         "safety_labels": label_names_of(handles.label_values),
         "controller_labels": planning_spec(scenario, spec).label_names,
-        "safety_limits_row": key,
-        "safety_limits_class_index": ALL_KEYS.index(key),
-        "safety_total_limit": float(row.total_max),
-        "safety_max_force_ratio": float(normal_total.max() / row.total_max) if normal_total.size else None,
+        "safety_limits_row": name,
+        "safety_limits_class_index": index,
+        "safety_limits_plausible": list(plausible_keys),
+        "safety_total_limit": total_limit,
+        "safety_max_force_ratio": float(np.max(normal_total / limits)) if normal_total.size else None,
         "safety_fallbacks": None,
         "safety_clamped_fraction": None,
         "safety_ticks": 0,
@@ -166,6 +190,8 @@ def episode_summary(hd: HybridDiagram, context, wall: float) -> dict:
     normal_total = tactile[:, 2, :].sum(0)
     forces = part_forces(tactile, layout.fingers)
     sim_time = context.get_time()
+    status = hd.log("safety.status", context) if handles.safety is not None else None
+    in_force = limits_in_force(scenario, handles, status, normal_total.size)
     summary = {
         "version": __version__,
         "station_type": scenario.station_type,
@@ -183,16 +209,14 @@ def episode_summary(hd: HybridDiagram, context, wall: float) -> dict:
         "final_total_normal_force": float(normal_total[-1]) if normal_total.size else 0.0,
         "peak_taxel_normal_force": float(tactile[:, 2, :].max()) if normal_total.size else 0.0,
         "palm_share_at_peak": palm_share_at_peak(tactile, layout.fingers, normal_total),
-        **safety_summary(scenario, spec, handles, normal_total,
-                         hd.log("safety.status", context) if handles.safety is not None else None),
+        **safety_summary(scenario, spec, handles, normal_total, status, in_force),
         **policy_summary(scenario, hd.log("policy.status", context) if "policy.status" in hd.logs else None),
         **driver_summary(scenario, hd.log_times(context),
                          hd.log("expert.phase", context)[0] if "expert.phase" in hd.logs else None),
     }
     summary.update(_sim_fields(hd, context, normal_total) if hd.emulator is None and hd.station_type == "sim"
                    else _hardware_fields(hd, context))
-    summary["safety_excursions"] = force_excursions(forces, summary["safety_total_limit"], FINGER_FORCE_ORDER,
-                                                    hd.log_times(context))
+    summary["safety_excursions"] = force_excursions(forces, in_force[3], FINGER_FORCE_ORDER, hd.log_times(context))
     summary["scenario"] = asdict(scenario)
     return summary
 

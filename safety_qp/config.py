@@ -48,7 +48,11 @@ class SafetyConfig:
     tick; the Allegro's own velocity limit is 7 rad/s). ``contact_finger_speed``: rad/s, the
     joints of a finger the skin reads (step 4d). ``min_grip_engage``: the minimum grip engages
     once the hand presses with this fraction of it (step 4). ``servo_lag``: the held command's
-    force includes the servo error not yet turned into force (step 3b)."""
+    force includes the servo error not yet turned into force (step 3b). ``label_confidence``:
+    the probability in (0.5, 1] at which a label pair is sure when the labels are probabilities
+    (an estimator's): below it both classes of the pair are plausible and the filter uses the
+    cautious row over the plausible classes (:mod:`safety_qp.row_in_force`); 0/1 labels are
+    always sure."""
 
     enabled: bool = False
     horizon: int = 1
@@ -63,6 +67,7 @@ class SafetyConfig:
     contact_finger_speed: float = 2.0
     min_grip_engage: float = 0.5
     servo_lag: bool = True
+    label_confidence: float = 0.9
 
 
 def validate_safety(config: SafetyConfig, source: str = "<scenario>", files: bool = True) -> SafetyConfig:
@@ -89,6 +94,8 @@ def validate_safety(config: SafetyConfig, source: str = "<scenario>", files: boo
         fail("max_joint_speed", "rad/s in (0, 1000]")
     if not 0.0 <= c.min_grip_engage:
         fail("min_grip_engage", "a fraction >= 0 of the minimum grip")
+    if not 0.5 < c.label_confidence <= 1.0:
+        fail("label_confidence", "a probability in (0.5, 1]")
     if files and c.labels_override:
         labels_from_names(c.labels_override, source, "safety.labels_override")
     if files and c.limits:

@@ -5,9 +5,14 @@ usable without Drake's systems framework (tests, benchmarks, the real hand's loo
 settings are a :class:`safety_qp.config.SafetyConfig`. Why each rule is there, and what it
 changed in closed loop, is in ``docs/safety.md``.
 
-1. any NaN or inf input (proposal, joint angles, tactile, labels) -> fallback, the QP is not run;
-2. labels -> class key -> limits row (with the object's overrides); a finite but invalid label
-   vector (both of a pair, not 0/1) uses the ``default`` row and reports class index -1;
+1. any NaN or inf input (proposal, joint angles, tactile) -> fallback, the QP is not run;
+2. labels -> the limits row in force (:mod:`safety_qp.row_in_force`, with the object's
+   overrides): 0/1 labels -> class key -> its row, an invalid 0/1 vector (both of a pair) the
+   ``default`` row, reported as class index -1; probabilities -> the plausible classes at
+   ``label_confidence`` -> the row of the one class when every pair is sure, else the cautious
+   row over the plausible classes (each bound the most cautious), reported as class index -2
+   with the classes' bitmask. Labels with a NaN, an inf or a value outside [0, 1] say nothing
+   about the object: the cautious row over all 8 classes (the tick runs; it does not fall back);
 3. force model at the measured joint angles, around the last command (the command in force
    when the skin was read); 3b. (``servo_lag``) the predicted force of holding that command adds
    the part of the servo error that has not yet become force (:meth:`SafetyCore.servo_lag_force`):
@@ -56,8 +61,9 @@ import numpy as np
 
 from safety_qp.config import SafetyConfig, validate_safety
 from safety_qp.force_model import ForceLinearisation, ForceModel
-from safety_qp.limits import ALL_KEYS, DEFAULT_KEY, LimitsTable, class_key
+from safety_qp.limits import DEFAULT_KEY, LimitsTable
 from safety_qp.qp import STATUS_NONFINITE, ForceBounds, QpResult, QpSettings, SafetyQp
+from safety_qp.row_in_force import CLASS_INVALID, RowInForce, row_in_force
 
 NJ = 16
 
@@ -70,11 +76,12 @@ class TickResult:
     clamped: bool  # a force limit shaped the command
     predicted_total: float  # N at the command (NaN where unknown)
     total_limit: float  # N, the row's total_max
-    class_index: int  # ALL_KEYS index of the limits row, -1: invalid labels (default used)
+    class_index: int  # ALL_KEYS index of the limits row; -1: invalid labels (default used); -2: cautious row
     qp: Optional[QpResult] = None
     forces: Optional[ForceLinearisation] = None
     memory: Optional[np.ndarray] = None  # (4, MEMORY_WIDTH) the contact memory after this tick
     remembered: int = 0  # fingers predicted from memory this tick
+    plausible: int = 0  # bitmask of the classes whose rows made the row in force (safety_qp.row_in_force)
 
 
 MEMORY_WIDTH = 10  # per finger: age (s; inf: none), force (N), gain (4, N/rad), command (4, rad)
@@ -140,19 +147,21 @@ class SafetyCore:
         self.contact_finger_step = min(float(c.contact_finger_speed) * self.control_period, qp_settings.rate_limit)
         self._rates_for = None  # the contact pattern the QP's joint rates were set for
         self._free_joints = {}  # (contact pattern, remembered fingers) -> (16,) joints step 5b slows
-        self._rows = {}
+        self.label_confidence = float(c.label_confidence)
+        # what a row's unset approach rule stands for when rows are combined (a cautious row)
+        self._unset = {"free_finger_speed": float(c.free_finger_speed), "free_finger_ramp": self.free_finger_ramp,
+                       "contact_memory": self.contact_memory}
+        self._rows = {}  # label vector -> RowInForce (the first 64 vectors seen)
+        self._cautious = {}  # plausible bitmask -> RowInForce of a cautious row (at most 256)
 
-    def row_for(self, labels: np.ndarray):
-        """``(ClassLimits, class index)`` for a label vector (invalid: default row, index -1)."""
+    def row_for(self, labels: np.ndarray) -> RowInForce:
+        """``(row, class index, plausible bitmask)`` in force for a 6-vector of labels (step 2,
+        :func:`safety_qp.row_in_force.row_in_force` at ``label_confidence``)."""
         cache_key = tuple(np.asarray(labels, dtype=float).tolist())
         hit = self._rows.get(cache_key)
         if hit is None:
-            try:
-                key = class_key(labels)
-                index = ALL_KEYS.index(key)
-            except ValueError:
-                key, index = DEFAULT_KEY, -1
-            hit = (self.limits.row(key, self.object_name), index)
+            hit = row_in_force(self.limits, labels, self.object_name, self.label_confidence, self._unset,
+                               self._cautious)
             if len(self._rows) < 64:
                 self._rows[cache_key] = hit
         return hit
@@ -245,11 +254,13 @@ class SafetyCore:
         q = np.asarray(state, dtype=float).reshape(-1)[:NJ]
         tactile = np.asarray(tactile, dtype=float).reshape(-1)
         labels = np.asarray(labels, dtype=float).reshape(-1)
-        labels_ok = labels.shape == (6,) and _all_finite(labels)
-        row, index = self.row_for(labels) if labels_ok else (self.limits.row(DEFAULT_KEY, self.object_name), -1)
+        labels_ok = labels.shape == (6,)
+        row, index, plausible = self.row_for(labels) if labels_ok else \
+            (self.limits.row(DEFAULT_KEY, self.object_name), CLASS_INVALID, 0)
         if not (labels_ok and _all_finite(proposal, q, tactile)):
             kept = None if memory is None else np.array(memory, dtype=float, copy=True)
-            return TickResult(last, STATUS_NONFINITE, True, False, math.nan, row.total_max, index, memory=kept)
+            return TickResult(last, STATUS_NONFINITE, True, False, math.nan, row.total_max, index, memory=kept,
+                              plausible=plausible)
         forces = self.force_model.linearise(q, tactile, row.contact_stiffness)
         # the 4 fingers' numbers as Python floats from here (numpy's per-call cost is most of a
         # 4-vector operation's): the same IEEE operations, so the same numbers
@@ -285,7 +296,7 @@ class SafetyCore:
             command, slowed = self._slow_free_fingers(command, last, contact, skip, free_step)
             clamped = clamped or slowed
         return TickResult(command, result.status, not result.ok, clamped, total, row.total_max, index, result,
-                          forces, new_memory, len(remembered))
+                          forces, new_memory, len(remembered), plausible)
 
     def _set_joint_rates(self, in_contact: np.ndarray) -> None:
         """Step 4d: the joints of a finger the skin reads move at most ``contact_finger_speed``,

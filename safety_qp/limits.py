@@ -1,35 +1,41 @@
 """Contact-force limits per object-property label, as data (``safety_qp/data/limits.yaml``).
 
-Labels are the paper's 6-vector ``[light, heavy, hard, soft, non_slippery, slippery]`` with
-0/1 entries; :func:`class_key` maps one to ``"heavy-soft-slippery"`` style keys (one name of each
-pair), or to ``"default"`` when a pair has neither entry set (unknown property, e.g. the all-zero
-vector). Setting both entries of a pair, a value other than 0/1, or a wrong length is an error.
+Labels are the paper's 6-vector ``[light, heavy, hard, soft, non_slippery, slippery]``
+(:mod:`plant.labels`: the names, pairs and class keys) with 0/1 entries; :func:`class_key` maps
+one to ``"heavy-soft-slippery"`` style keys (one name of each pair), or to ``"default"`` when a
+pair has neither entry set (unknown property, e.g. the all-zero vector). Setting both entries of
+a pair, a value other than 0/1, or a wrong length is an error.
 
 A table holds one :class:`ClassLimits` row per class key (all 8 plus ``default``), the per-taxel
 limit ``taxel_max`` and per-object overrides (``objects: {name: {field: value}}``) applied on top
-of the row that the labels select. The YAML is read into the typed dataclasses :class:`LimitsFile`
-and :class:`RowEntry` (:func:`plant.config.parse_typed`: the schema pre-check, then Drake's
-``yaml_load_typed``), then every value is range-checked; an error names the file, the key and
-the value: ``limits.yaml: classes.heavy-soft-slippery.total_max: expected a positive number,
-got -3``. (No ``from __future__ import annotations`` here: ``yaml_load_typed`` reads the field
-types, which must be types, not strings.)
+of the row that the labels select; :meth:`LimitsTable.cautious_row` is the row that is safe for
+every class of a set (the row in force while the labels are unsure, :mod:`safety_qp.row_in_force`).
+A table is immutable (its mappings are read-only), so one loaded table may be shared.
+
+The YAML is parsed once into plain data (:func:`plant.config.read_yaml`), checked against the
+typed dataclasses :class:`LimitsFile` and :class:`RowEntry` (:func:`plant.config.check_against_schema`),
+built into them, then every value is range-checked; an error names the file, the key and the
+value: ``limits.yaml: classes.heavy-soft-slippery.total_max: expected a positive number, got -3``.
+:func:`load_limits` keeps the tables it loaded, keyed by the path and the file's bytes, so a
+file is parsed once however many parts of an episode ask for it (scenario validation, the
+filter, the summary) and a changed file is parsed again.
 """
 
 import dataclasses
+import hashlib
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Mapping, Optional, Sequence
+from types import MappingProxyType
+from typing import Dict, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
-import yaml
 
-from plant.config import ConfigError, brief, parse_typed, read_yaml
+from plant.config import ConfigError, brief, check_against_schema, parse_yaml, read_yaml_text
+from plant.labels import CLASS_KEYS, LABEL_NAMES, LABEL_PAIRS  # noqa: F401 (re-exported)
 
 LIMITS_PATH = Path(__file__).resolve().parent / "data" / "limits.yaml"
-LABEL_NAMES = ("light", "heavy", "hard", "soft", "non_slippery", "slippery")
-LABEL_PAIRS = (("light", "heavy"), ("hard", "soft"), ("non_slippery", "slippery"))
-CLASS_KEYS = tuple(f"{w}-{h}-{s}" for w in LABEL_PAIRS[0] for h in LABEL_PAIRS[1] for s in LABEL_PAIRS[2])
 DEFAULT_KEY = "default"
 ALL_KEYS = CLASS_KEYS + (DEFAULT_KEY,)
 """Class keys in a fixed order; ``ALL_KEYS.index(key)`` is the class index on the status port."""
@@ -54,12 +60,29 @@ class ClassLimits:
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
 
+APPROACH_RULES = ("free_finger_speed", "free_finger_ramp", "contact_memory")
+"""The row fields that may be unset (None: the filter's own value from its config)."""
+_LOWEST = ("finger_max", "total_max", "free_finger_speed", "free_finger_ramp")  # cautious = the lowest
+_HIGHEST = ("contact_stiffness", "contact_memory")  # cautious = the highest
+
+
 @dataclass(frozen=True)
 class LimitsTable:
+    """A validated limits table (read-only mappings: one table may be shared)."""
+
     classes: Mapping[str, ClassLimits]  # every key of ALL_KEYS
     taxel_max: float = 3.0  # N per taxel (uSkin manual)
     objects: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     source: str = "<limits>"
+
+    def __post_init__(self):
+        object.__setattr__(self, "classes", MappingProxyType(dict(self.classes)))
+        object.__setattr__(self, "objects", MappingProxyType(
+            {name: MappingProxyType(dict(fields)) for name, fields in self.objects.items()}))
+
+    def __reduce__(self):  # read-only mappings do not pickle; the table does (a worker's task)
+        return (LimitsTable, (dict(self.classes), self.taxel_max,
+                              {name: dict(fields) for name, fields in self.objects.items()}, self.source))
 
     def row(self, key: str, object_name: Optional[str] = None) -> ClassLimits:
         """The row for class ``key`` with ``object_name``'s overrides applied.
@@ -76,6 +99,54 @@ class LimitsTable:
 
     def for_labels(self, labels: Sequence[float], object_name: Optional[str] = None) -> ClassLimits:
         return self.row(class_key(labels), object_name)
+
+    def cautious_row(self, keys: Iterable[str], object_name: Optional[str] = None,
+                     unset: Optional[Mapping[str, float]] = None) -> ClassLimits:
+        r"""The row that is safe for every class of ``keys`` (class keys, at least one), each
+        row taken with ``object_name``'s overrides (:meth:`row`). With :math:`r_k` those rows:
+
+        - upper force limits, the lowest: :math:`U = \min_k U_k` (``finger_max``),
+          :math:`T = \min_k T_k` (``total_max``); :math:`T \ge U` holds as in every row;
+        - ``contact_stiffness``, the highest: the force model then predicts the largest force
+          change per radian, so the QP lets the least motion into a contact;
+        - the approach rules: ``free_finger_speed`` and ``free_finger_ramp`` the lowest (a
+          finger the skin does not read is slowed soonest and most), ``contact_memory`` the
+          longest;
+        - the grip floor, the largest need the plausible classes can all bear:
+          :math:`G = \min(\max_k G_k, T)`. A floor is a need, not a limit: a heavy class needs
+          :math:`\sum f \ge m g / \mu` to hold its object, a light class needs none, so the
+          lowest floor (0 as soon as a light class is plausible) would let a heavy object slip
+          while its weight is unsure, which is when it is being lifted. The largest floor
+          alone may exceed what a plausible class may take (a heavy slippery class's 4 N floor
+          beside a light soft class allowed 3.5 N in all): the upper limits win, and the floor
+          is capped at the cautious total limit, so no plausible class is pressed past its own
+          limit for another's sake. (Every row already has :math:`G_k \le T_k`; the cap binds
+          only where another plausible class's total limit is lower.)
+
+        ``unset``: what an unset approach rule (None) stands for, by field name (the filter
+        passes its config's values); a row leaving a rule unset takes that value before the
+        combination. A rule ``unset`` does not name is combined over the rows that set it (None
+        where none does). One key gives that class's row, with ``unset`` filled in.
+        """
+        rows = [self.row(key, object_name) for key in keys]
+        if not rows:
+            raise ValueError("cautious_row: expected at least one class key")
+        unset = unset or {}
+        out = {}
+        for name in (f.name for f in dataclasses.fields(ClassLimits)):
+            values = [getattr(r, name) for r in rows]
+            if name in APPROACH_RULES:
+                values = [unset.get(name) if v is None else v for v in values]
+                values = [float(v) for v in values if v is not None]
+                if not values:
+                    out[name] = None
+                    continue
+            if name in _LOWEST:
+                out[name] = min(values)
+            elif name in _HIGHEST:
+                out[name] = max(values)
+        out["min_grip"] = min(max(r.min_grip for r in rows), out["total_max"])
+        return ClassLimits(**out)
 
 
 def class_key(labels: Sequence[float], tolerance: float = 1e-6) -> str:
@@ -188,9 +259,15 @@ def _row(entry: RowEntry, source: str, key: str) -> ClassLimits:
 def parse_limits(doc, source: str) -> LimitsTable:
     """Build a :class:`LimitsTable` from a parsed YAML document, validating every entry."""
     _plain_numbers(doc, source)
+    doc = {} if doc is None else doc
     if isinstance(doc, dict) and "objects" in doc and doc["objects"] is None:  # "objects:" with none listed
         doc = {**doc, "objects": {}}
-    table = parse_typed(yaml.safe_dump(doc, sort_keys=False), LimitsFile, source)
+    check_against_schema(doc, LimitsFile, source)  # a mapping of known keys and types from here
+    table = LimitsFile(
+        taxel_max=doc.get("taxel_max", LimitsFile.taxel_max),
+        default=None if doc.get("default") is None else RowEntry(**doc["default"]),
+        classes={key: RowEntry(**entry) for key, entry in doc.get("classes", {}).items()},
+        objects={name: RowEntry(**entry) for name, entry in doc.get("objects", {}).items()})
     taxel_max = _number(table.taxel_max, source, "taxel_max", positive=True)
     if table.default is None:
         raise ConfigError(source, "default", "missing")
@@ -206,7 +283,33 @@ def parse_limits(doc, source: str) -> LimitsTable:
     return LimitsTable(classes=rows, taxel_max=taxel_max, objects=objects, source=source)
 
 
+_LOADED: "OrderedDict[tuple, LimitsTable]" = OrderedDict()
+_LOADED_MAX = 32  # tables kept (a tune-limits worker loads one file per scale)
+
+
 def load_limits(path: Path | str | None = None) -> LimitsTable:
-    """Load and validate a limits table (the package's ``data/limits.yaml`` by default)."""
+    """Load and validate a limits table (the package's ``data/limits.yaml`` by default).
+
+    The same table object comes back for the same path (as given and resolved) and the same
+    file bytes: the file is read each call (a few kB) and parsed (:func:`parse_limits`) only
+    when its bytes are new. (A key of modification time and size would miss a rewrite of the
+    same size within the file system's timestamp resolution.) :func:`clear_limits_cache`
+    forgets the tables."""
     path = LIMITS_PATH if path is None else path
-    return parse_limits(read_yaml(path), str(path))
+    source = str(path)
+    text = read_yaml_text(path)
+    key = (source, str(Path(path).resolve()), hashlib.sha256(text.encode("utf-8")).hexdigest())
+    table = _LOADED.get(key)
+    if table is None:
+        table = parse_limits(parse_yaml(text, source), source)
+        _LOADED[key] = table
+        while len(_LOADED) > _LOADED_MAX:
+            _LOADED.popitem(last=False)
+    else:
+        _LOADED.move_to_end(key)
+    return table
+
+
+def clear_limits_cache() -> None:
+    """Forget the tables :func:`load_limits` keeps (the next load of each file parses it)."""
+    _LOADED.clear()

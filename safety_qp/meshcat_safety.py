@@ -10,7 +10,7 @@ Scene paths (``prefix`` ``/safety`` by default):
   red ``clamped`` while a force limit was active, yellow ``limited`` for the joint or rate limits
   alone; hidden where the finger got its proposal.
 
-Inputs: ``status`` (the filter's 7-vector), ``proposal`` (16), ``position_command`` (16, the
+Inputs: ``status`` (the filter's 8-vector), ``proposal`` (16), ``position_command`` (16, the
 filter's output) and ``hand.state`` (32: the fingertips are placed from the measured q with
 :class:`safety_qp.kinematics.HandKinematics`, so it works on the sim and the hardware station).
 

@@ -5,7 +5,9 @@ Input ports (vector-valued):
 - ``proposal`` (16): joint targets proposed by the policy, joint_0 .. joint_15;
 - ``hand.state`` (32): measured q then v, same joint order (only q is used);
 - ``hand.tactile`` (3 N): taxel k is ``[3k:3k+3]`` = (shear t1, shear t2, normal), newtons;
-- ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``, 0/1;
+- ``labels`` (6): ``[light, heavy, hard, soft, non_slippery, slippery]``: 0/1 labels (a
+  constant source: the object's), or per-label probabilities in [0, 1] (an estimator's), read
+  every tick; which row they put in force is :mod:`safety_qp.row_in_force`;
 - ``hold`` (1, optional): while > 0.5 (e.g. the hardware station's ``hardware.fault[0]``) the
   filter does not move (solver status ``STATUS_HELD``): it keeps its last command, so a grasp
   keeps its squeeze (on a grasp the gap between command and measured angle *is* the squeeze),
@@ -16,16 +18,22 @@ Input ports (vector-valued):
 Output ports (both read the discrete state, so neither depends directly on an input):
 
 - ``position_command`` (16): the safe joint targets, always finite and within the joint limits;
-- ``status`` (7), indices ``STATUS_*`` below:
+- ``status`` (8), indices ``STATUS_*`` below:
   0 ``solver status``: OSQP's ``status_val`` (1 solved, 2 solved inaccurate, 3 primal
   infeasible, 7 iteration limit, ...), -1 a NaN/inf input (QP not run), -2 OSQP's answer failed
   the post-check, 0 before the first tick;
   1 ``fallback``: 1 if this tick held the last command; 2 ``fallbacks``: count so far;
   3 ``clamped``: 1 if a force limit (finger, taxel, total) or the minimum grip shaped the command;
   4 ``predicted total``: N, total normal force predicted at the command (NaN where unknown);
-  5 ``limit``: N, the total-force limit of the labels' row;
-  6 ``class``: index of the limits row in ``safety_qp.limits.ALL_KEYS`` (0-7 the label classes,
-  8 ``default``), -1 invalid labels (the default row is used).
+  5 ``limit``: N, the total-force limit of the row in force;
+  6 ``class``: which row is in force: its index in ``safety_qp.limits.ALL_KEYS`` (0-7 the label
+  classes, 8 ``default``) for a class's row (0/1 labels, or probabilities sure of every pair),
+  -1 invalid 0/1 labels (the default row is used), -2 the cautious row over the plausible
+  classes of uncertain labels (``CLASS_CAUTIOUS``; entry 7 says which);
+  7 ``plausible``: the bitmask of the classes whose rows made the row in force, bit i for
+  ``plant.labels.CLASS_KEYS[i]`` (``plant.labels.mask_classes`` decodes it): one bit (= 1 << class)
+  for a class's row, two or more for a cautious row (255: every class, e.g. labels with a NaN),
+  0 for the ``default`` row and before the first tick.
 
 A periodic discrete update at ``control_period`` runs one :class:`safety_qp.filter.SafetyCore`
 tick. The last command, the status, the fallback count and the contact memory (step 3c of
@@ -47,11 +55,12 @@ from safety_qp.config import SafetyConfig
 from safety_qp.filter import MEMORY_WIDTH, SafetyCore, empty_memory
 from safety_qp.limits import LimitsTable, load_limits
 from safety_qp.qp import STATUS_NOT_RUN
+from safety_qp.row_in_force import CLASS_CAUTIOUS, CLASS_INVALID  # noqa: F401 (the status's class codes)
 
 NJ = 16
 STATUS_SOLVER, STATUS_FALLBACK, STATUS_FALLBACKS, STATUS_CLAMPED = 0, 1, 2, 3
-STATUS_PREDICTED_TOTAL, STATUS_LIMIT, STATUS_CLASS = 4, 5, 6
-STATUS_SIZE = 7
+STATUS_PREDICTED_TOTAL, STATUS_LIMIT, STATUS_CLASS, STATUS_PLAUSIBLE = 4, 5, 6, 7
+STATUS_SIZE = 8
 STATUS_HELD = -3  # solver status while the ``hold`` input is set
 
 
@@ -137,6 +146,7 @@ class SafetyFilter(LeafSystem):
         out[STATUS_PREDICTED_TOTAL] = tick.predicted_total
         out[STATUS_LIMIT] = tick.total_limit
         out[STATUS_CLASS] = tick.class_index
+        out[STATUS_PLAUSIBLE] = tick.plausible
         discrete_state.get_mutable_vector(self._command_index).SetFromVector(self.core.clip(tick.command))
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(out)
         discrete_state.get_mutable_vector(self._live_index).SetAtIndex(0, 1.0)

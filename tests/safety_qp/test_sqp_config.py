@@ -23,6 +23,9 @@ from safety_qp.system import SafetyFilter
     ("max_joint_speed", 2000.0, "expected rad/s in (0, 1000], got 2000.0"),
     ("min_grip_engage", -1.0, "got -1.0"),
     ("labels_override", ["heavy", "slimy", "soft"], "unknown label 'slimy'"),
+    ("label_confidence", 0.5, "expected a probability in (0.5, 1], got 0.5"),
+    ("label_confidence", 1.01, "expected a probability in (0.5, 1], got 1.01"),
+    ("label_confidence", float("nan"), "expected a probability in (0.5, 1], got nan"),
     ("limits", "no_such_limits.yaml", "no such limits file 'no_such_limits.yaml'"),
 ])
 def test_validation_names_the_field_and_value(field, value, message):
