@@ -21,7 +21,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from hybrid_ctrl.parallel import Backend
 from hybrid_ctrl.scenario import Scenario, load_scenario, validate
-from hybrid_ctrl.trials import run_trials, wilson_interval
+from hybrid_ctrl.trials import finished_in_partial, run_trials, wilson_interval
 from plant.config import check_name
 from plant.objects import load_catalog
 from sims import scenario_path as sims_path
@@ -69,8 +69,36 @@ class ExperimentRun:
         if self.duration is not None:
             scenario = copy.deepcopy(scenario)
             scenario.duration = float(self.duration)
-        return run_trials(scenario, list(objects), trials, seed, self.backend, self.progress,
+        before = finished_in_partial(cache)
+        began = time.time()
+        rows = run_trials(scenario, list(objects), trials, seed, self.backend, self.progress,
                           f"{experiment}: {batch}", cache)
+        ran = finished_in_partial(cache) - before
+        if ran > 0:
+            _add_trial_time(cache.parent, batch, ran, time.time() - began)
+        return rows
+
+
+TRIAL_TIME_FILE = "time.json"
+
+
+def _add_trial_time(folder: Path, batch: str, trials: int, seconds: float) -> None:
+    """Add one invocation's trials and wall seconds to ``folder/time.json`` (per batch)."""
+    path = folder / TRIAL_TIME_FILE
+    spent = json.loads(path.read_text()) if path.is_file() else {}
+    entry = spent.setdefault(batch, {"trials": 0, "seconds": 0.0, "invocations": 0})
+    entry.update(trials=entry["trials"] + trials, seconds=round(entry["seconds"] + seconds, 1),
+                 invocations=entry["invocations"] + 1)
+    write_json_atomic(path, spent)
+
+
+def trial_time(run: "ExperimentRun", name: str) -> dict:
+    """Trials run and wall seconds spent running them, over every invocation of ``name``."""
+    path = Path(run.out) / name / "trials" / TRIAL_TIME_FILE
+    spent = json.loads(path.read_text()) if path.is_file() else {}
+    return {"trials": sum(e["trials"] for e in spent.values()),
+            "seconds": round(sum(e["seconds"] for e in spent.values()), 1),
+            "invocations": max((e["invocations"] for e in spent.values()), default=0)}
 
 
 CONTROLLERS = ("hybrid", "policy", "demonstrator")
@@ -149,6 +177,7 @@ def result(name: str, title: str, paper: str, run: ExperimentRun, tables: Sequen
         "tables": [asdict(t) for t in tables], "figures": list(figures), "numbers": numbers,
         "seeds": seeds or {"first": run.seed}, "commands": list(run.commands),
         "wall_s": round(time.time() - started, 1) if started is not None else None,
+        "trial_time": trial_time(run, name),
     })
 
 

@@ -44,8 +44,9 @@ def _section(result: Dict, claims: Dict[str, str]) -> List[str]:
     for figure in result.get("figures", []):
         lines += [f"![{figure}]({result['name']}/{figure})", ""]
     seeds = ", ".join(f"{k} {v}" for k, v in (result.get("seeds") or {}).items())
-    wall = result.get("wall_s")
-    lines += [f"Seeds: {seeds or '-'}." + (f" Wall time of its last invocation: {wall:.0f} s." if wall else "")]
+    spent = result.get("trial_time") or {}
+    lines += [f"Seeds: {seeds or '-'}." + (f" Its {spent['trials']} trials took {spent['seconds'] / 60:.1f} min of wall "
+                                          f"time over {spent['invocations']} invocation(s)." if spent.get("trials") else "")]
     if result.get("commands"):
         lines += ["", "```", *result["commands"], "```"]
     return lines + [""]
@@ -67,8 +68,9 @@ def write_report(out: Path | str) -> Path:
                   "a smoke test, not evidence.", ""]
     if missing:
         lines += [f"Not run: {', '.join(missing)} (`hybrid-ctrl experiment NAME --out {out}`).", ""]
-    total = sum(results[n].get("wall_s") or 0 for n in names)
-    lines += [f"Wall time of the last invocation of each experiment, summed: {total / 60:.1f} min.", ""]
+    total = sum((results[n].get("trial_time") or {}).get("seconds") or 0 for n in names)
+    lines += [f"Wall time spent running the trials, over every invocation: {total / 60:.1f} min "
+              f"(training and data collection not included; each experiment's section has its own).", ""]
     for name in names:
         lines += _section(results[name], paper.claims)
     path = out / "report.md"

@@ -70,7 +70,7 @@ def test_a_tiny_run_writes_its_tables_and_figure_and_a_second_run_reuses_its_tri
     assert cell["held_at_onset"] == 1 and cell["max_displacement_mm"]["mean"] > 0.5  # it held the purse; 2 N moved it
     assert value["figures"] == ["recovery.png"] and (tmp_path / "disturbance" / "recovery.png").stat().st_size > 1000
     assert set(value["seeds"]["batches"]) == {"hybrid-no-pull", "hybrid-down-2N"}
-    cached = sorted(p.name for p in (tmp_path / "disturbance" / "trials").iterdir())
+    cached = sorted(p.name for p in (tmp_path / "disturbance" / "trials").glob("*.jsonl"))
     assert cached == ["hybrid-down-2N.jsonl", "hybrid-no-pull.jsonl"]
 
     def no_more(task):

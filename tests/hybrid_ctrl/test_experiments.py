@@ -78,13 +78,16 @@ def test_safety_runs_once_then_reuses_its_trials_and_the_report_holds_its_table(
     assert [row[2] for row in table["rows"]] == ["filter on (hybrid)", "filter off (policy alone)"]
     assert table["rows"][0][0] == "light-soft-slippery" and table["verdict"].startswith("Filter on:")
     assert (run.out / "safety" / "result.json").is_file()
-    safety.run(run)
+    spent = value["trial_time"]
+    assert spent["trials"] == 2 and spent["invocations"] == 1 and spent["seconds"] > 0
+    again = safety.run(run)
     assert len(calls) == 2, "a rerun takes the cached trials"
+    assert again["trial_time"] == spent and again["numbers"] == value["numbers"]
     path = report.write_report(run.out)
     text = path.read_text()
     assert "## The safety filter on and off" in text and "| class | object | controller |" in text
     assert "Not run: models, labels, features, disturbance, untrained" in text
-    assert "quick runs" in text
+    assert "quick runs" in text and "Its 2 trials took" in text
     data = json.loads((run.out / "report.json").read_text())
     assert data["experiments"]["safety"]["numbers"]["light-soft-slippery"]["hybrid"]["success"]["trials"] == 1
     assert data["paper"]["table_2_total"] == {"successes": 59, "trials": 80}
