@@ -182,7 +182,12 @@ def result(name: str, title: str, paper: str, run: ExperimentRun, tables: Sequen
 
 
 def write_result(run: ExperimentRun, value: dict) -> Path:
+    """Write ``value`` to ``out/NAME/result.json``; its commands are the earlier result's
+    followed by this invocation's (once each), so a report built over several resumed
+    invocations lists them all."""
     path = run.folder(value["name"]) / RESULT_FILE
+    earlier = json.loads(path.read_text()).get("commands", []) if path.is_file() else []
+    value["commands"] = list(dict.fromkeys([*earlier, *value.get("commands", [])]))
     write_json_atomic(path, value)
     return path
 
