@@ -21,6 +21,7 @@ import numpy as np
 
 from hybrid_ctrl.experiments import base
 from hybrid_ctrl.experiments.paper import load_paper
+from hybrid_ctrl.experiments.training import trained_checkpoint
 
 NAME = "labels"
 TITLE = "Property labels: correct, wrong and none (Figs. 8-9)"
@@ -49,7 +50,6 @@ CONDITIONS = (Condition("correct", "shipped, correct labels", "shipped"),
 def _scenario(run: base.ExperimentRun, controller: str, condition: Condition):
     scenario = base.controller_scenario(controller)
     if condition.policy == "trained":
-        from hybrid_ctrl.experiments.training import trained_checkpoint
         scenario.policy.checkpoint = str(trained_checkpoint(run, TRAINED_MODEL, condition.use_labels))
     if condition.wrong:
         scenario.controller_labels_override = list(WRONG)  # the filter keeps the object's true labels
