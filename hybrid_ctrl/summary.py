@@ -327,7 +327,8 @@ def traces(times: np.ndarray, normal_total: np.ndarray, compression_mm: Optional
     times = np.asarray(times, dtype=float)
     if times.size == 0:
         return {"period": period, "total_normal_force": [], "compression_mm": None}
-    bins = np.minimum((times / period).astype(int), int(times[-1] / period))
+    windows = max(1, int(round(times[-1] / period)))  # the last sample (t = duration) joins the last window
+    bins = np.minimum(np.floor(times / period + 1e-9).astype(int), windows - 1)
     edges = np.flatnonzero(np.diff(bins)) + 1
     starts = np.concatenate([[0], edges])
 

@@ -44,9 +44,9 @@ def test_the_paper_numbers_load_and_a_bad_count_names_the_file_and_key(tmp_path)
 
 
 def test_traces_keep_each_windows_peak():
-    times = [0.0, 0.05, 0.1, 0.15, 0.2]
-    out = traces(times, [1.0, 3.0, 2.0, 0.5, 4.0], [0.1, 0.0, 0.2, 0.3, 0.0])
-    assert out["total_normal_force"] == [3.0, 2.0, 4.0]
+    times = [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3]  # 0.3 s: 3 windows, the sample at 0.3 joins the last
+    out = traces(times, [1.0, 3.0, 2.0, 0.5, 4.0, 0.0, 5.0], [0.1, 0.0, 0.2, 0.3, 0.0, 0.0, 0.0])
+    assert out["total_normal_force"] == [3.0, 2.0, 5.0]
     assert out["compression_mm"] == [0.1, 0.3, 0.0]
     assert traces([], [])["total_normal_force"] == []
 

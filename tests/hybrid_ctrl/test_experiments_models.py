@@ -147,3 +147,20 @@ def test_trained_checkpoint_resumes_an_interrupted_run_and_retrains_a_changed_re
     no_labels = training.trained_checkpoint(tiny, "model-iv", use_labels=False)
     assert no_labels.parent.name == "model-iv-no-labels"
     assert training.model_title("model-iv", False) == "Model IV (paper size), no labels"
+
+
+def test_labels_experiment_tiny_run_its_figures_and_cached_rerun(tiny, monkeypatch):
+    from hybrid_ctrl.experiments import labels
+    value = labels.run(tiny)
+    table = value["tables"][0]
+    assert [row[1] for row in table["rows"]] == [c.title for c in labels.CONDITIONS] * 2
+    assert [row[0] for row in table["rows"]][::4] == [base.CONTROLLER_NAMES["policy"], base.CONTROLLER_NAMES["hybrid"]]
+    wrong = tiny.out / "labels" / "trials" / "policy-wrong.jsonl"
+    row = json.loads(wrong.read_text().splitlines()[0])["row"]
+    assert len(row["traces"]["total_normal_force"]) == 10  # 1 s at 10 Hz
+    assert value["figures"] == ["fig8_force.png", "fig9_compression.png"]
+    assert "Policy alone: wrong labels press" in table["verdict"]
+    assert set(value["numbers"]) == {f"{c}/{k.key}" for c in ("policy", "hybrid") for k in labels.CONDITIONS}
+    _forbid_work(monkeypatch)
+    again = labels.run(tiny)
+    assert again["numbers"] == value["numbers"]
