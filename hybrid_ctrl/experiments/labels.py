@@ -126,12 +126,18 @@ def run(run: base.ExperimentRun) -> dict:
     def squeeze(controller, key):
         return numbers[f"{controller}/{key}"]["compression_peak_mm"]["mean"] or 0.0
 
+    higher = peak("policy", "wrong") > peak("policy", "correct")
     verdict = (f"Policy alone: wrong labels press {peak('policy', 'wrong'):.2f} N at peak against "
-               f"{peak('policy', 'correct'):.2f} N with the correct ones (the paper: always higher with wrong labels), "
-               f"compression {squeeze('policy', 'wrong'):.1f} against {squeeze('policy', 'correct'):.1f} mm; "
-               f"behind the filter told the truth the wrong labels press {peak('hybrid', 'wrong'):.2f} N and "
-               f"compress {squeeze('hybrid', 'wrong'):.1f} mm; without labels the policy succeeds "
-               f"{base.fraction(numbers['policy/no-labels']['success'])} (the paper: never).")
+               f"{peak('policy', 'correct'):.2f} N with the correct ones, "
+               + ("as the paper found (always higher with wrong labels)" if higher else
+                  "the opposite of the paper's finding (always higher with wrong labels)")
+               + f"; compression {squeeze('policy', 'wrong'):.1f} against {squeeze('policy', 'correct'):.1f} mm, "
+               f"success {base.fraction(numbers['policy/wrong']['success'])} against "
+               f"{base.fraction(numbers['policy/correct']['success'])}. Behind the filter told the truth the wrong "
+               f"labels press {peak('hybrid', 'wrong'):.2f} N and compress {squeeze('hybrid', 'wrong'):.1f} mm. "
+               f"The model trained without labels succeeds {base.fraction(numbers['policy/no-labels']['success'])} "
+               f"alone (the paper: never), its twin trained with labels "
+               f"{base.fraction(numbers['policy/trained']['success'])}.")
     table = base.Table("The plastic tube by labels", ["controller", "condition", "success", "peak force (N)",
                                                      "final force (N)", "peak compression (mm)",
                                                      "final compression (mm)"],
