@@ -33,6 +33,13 @@ def markdown_table(table: Dict) -> List[str]:
     return lines + ([""] if table.get("notes") else [])
 
 
+def _seed_text(key: str, value) -> str:
+    """``key value``; a table of seeds per batch as its range (each batch's is in report.json)."""
+    if isinstance(value, dict) and value:
+        return f"{key}: {len(value)} batches, seeds {min(value.values())}-{max(value.values())} (each in report.json)"
+    return f"{key} {value}"
+
+
 def _section(result: Dict, claims: Dict[str, str]) -> List[str]:
     lines = [f"## {result['title']}", "", f"Paper: {result['paper']}." + (" Quick run (fewer trials)."
                                                                          if result.get("quick") else ""), ""]
@@ -43,7 +50,7 @@ def _section(result: Dict, claims: Dict[str, str]) -> List[str]:
         lines += markdown_table(table)
     for figure in result.get("figures", []):
         lines += [f"![{figure}]({result['name']}/{figure})", ""]
-    seeds = ", ".join(f"{k} {v}" for k, v in (result.get("seeds") or {}).items())
+    seeds = ", ".join(_seed_text(k, v) for k, v in (result.get("seeds") or {}).items())
     spent = result.get("trial_time") or {}
     lines += [f"Seeds: {seeds or '-'}." + (f" Its {spent['trials']} trials took {spent['seconds'] / 60:.1f} min of wall "
                                           f"time over {spent['invocations']} invocation(s)." if spent.get("trials") else "")]

@@ -128,3 +128,9 @@ def test_a_trials_key_holds_only_what_differs_from_the_defaults():
     nested = copy.deepcopy(plain)
     nested.safety.horizon = plain.safety.horizon + 1
     assert task_key((nested, 0)) != task_key((plain, 0))
+
+
+def test_a_table_of_batch_seeds_is_summarised_in_the_report():
+    assert report._seed_text("batches", {"a": 2401, "b": 2310, "c": 2555}) == \
+        "batches: 3 batches, seeds 2310-2555 (each in report.json)"
+    assert report._seed_text("trials", 2320) == "trials 2320"
