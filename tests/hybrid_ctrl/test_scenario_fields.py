@@ -4,6 +4,7 @@ import pytest
 
 from hybrid_ctrl.scenario import Scenario, load_scenario
 from plant.config import ConfigError
+from plant.object_pull import ObjectPullConfig
 from sims import scenario_path
 
 
@@ -86,6 +87,22 @@ def test_shipped_hardware_scenario():
      "must equal control_period (0.01)"),
     ("station_type: hardware\nhardware: {hand_height: 0.2}\n", "hardware.hand_height",
      "must equal station.hand_height (0.13)"),
+    # the pull on the object (plant/object_pull.py)
+    ("station: {pull: {enabled: true, direction: up}}\n", "station.pull.direction",
+     "unknown direction 'up'; known: down, sideways"),
+    ("station: {pull: {direction: diagonal}}\n", "station.pull.direction", "unknown direction 'diagonal'"),
+    ("station: {pull: {enabled: true, magnitude: -1}}\n", "station.pull.magnitude",
+     "expected a finite number in [0, 50] N, got -1"),
+    ("station: {pull: {enabled: true, magnitude: 1e3}}\n", "station.pull.magnitude", "got 1000"),
+    ("station: {pull: {enabled: true, duration: 0}}\n", "station.pull.duration", "expected a finite number in (0, 10] s, got 0"),
+    ("station: {pull: {enabled: true, onset: -0.5}}\n", "station.pull.onset", "got -0.5"),
+    ("station: {pull: {enabled: true, onset: 9.0}}\nduration: 8.0\n", "station.pull.onset",
+     "must be before the episode's end (duration 8.0 s), got 9.0"),
+    ("station: {pull: {enabled: true, magnitude: '2'}}\n", "station.pull.magnitude", "expected a number, got the string '2'"),
+    ("station: {pull: {enabled: yes please}}\n", "station.pull.enabled", "expected true or false"),
+    ("station: {pull: {force: 2}}\n", "station.pull.force", "unknown key"),
+    ("station_type: hardware\nstation: {pull: {enabled: true}}\n", "station.pull.enabled",
+     "needs the sim station"),
 ])
 def test_errors_name_file_key_and_value(tmp_path, text, key, message):
     path = _write(tmp_path, text)
@@ -101,3 +118,10 @@ def test_a_bad_limits_file_names_that_file(tmp_path):
     limits.write_text("taxel_max: -1\ndefault: {finger_max: 1, total_max: 2}\nclasses: {}\n")
     with pytest.raises(ConfigError, match=r"limits.yaml: taxel_max: expected a positive number, got -1"):
         load_scenario(_write(tmp_path, f"safety: {{enabled: true, limits: {limits}}}\n"))
+
+
+def test_a_pull_section_loads(tmp_path):
+    s = load_scenario(_write(tmp_path, "station: {pull: {enabled: true, direction: sideways, magnitude: 3, "
+                                       "onset: 2.5, duration: 0.2}}\nduration: 4.0\n"))
+    assert s.station.pull == ObjectPullConfig(True, "sideways", 3.0, 2.5, 0.2)
+    assert load_scenario().station.pull.enabled is False  # the shipped default pulls nothing

@@ -4,8 +4,6 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from hybrid_ctrl.scenario import load_scenario
-from plant.config import ConfigError
 from plant.object_pull import ObjectPull, ObjectPullConfig
 from plant.station import StationConfig, add_sim_station, build_sim_station
 
@@ -119,42 +117,3 @@ def test_the_stations_pull_accelerates_a_falling_object_by_f_over_m_only_in_its_
 def test_a_disabled_pull_adds_nothing():
     station = build_sim_station(StationConfig(object="sponge", with_skin=False))
     assert "pull" not in station.systems
-
-
-def _write(tmp_path, text):
-    path = tmp_path / "scenario.yaml"
-    path.write_text(text)
-    return path
-
-
-@pytest.mark.parametrize("text, key, message", [
-    ("station: {pull: {enabled: true, direction: up}}\n", "station.pull.direction",
-     "unknown direction 'up'; known: down, sideways"),
-    ("station: {pull: {direction: diagonal}}\n", "station.pull.direction", "unknown direction 'diagonal'"),
-    ("station: {pull: {enabled: true, magnitude: -1}}\n", "station.pull.magnitude",
-     "expected a finite number in [0, 50] N, got -1"),
-    ("station: {pull: {enabled: true, magnitude: 1e3}}\n", "station.pull.magnitude", "got 1000"),
-    ("station: {pull: {enabled: true, duration: 0}}\n", "station.pull.duration", "expected a finite number in (0, 10] s, got 0"),
-    ("station: {pull: {enabled: true, onset: -0.5}}\n", "station.pull.onset", "got -0.5"),
-    ("station: {pull: {enabled: true, onset: 9.0}}\nduration: 8.0\n", "station.pull.onset",
-     "must be before the episode's end (duration 8.0 s), got 9.0"),
-    ("station: {pull: {enabled: true, magnitude: '2'}}\n", "station.pull.magnitude", "expected a number, got the string '2'"),
-    ("station: {pull: {enabled: yes please}}\n", "station.pull.enabled", "expected true or false"),
-    ("station: {pull: {force: 2}}\n", "station.pull.force", "unknown key"),
-    ("station_type: hardware\nstation: {pull: {enabled: true}}\n", "station.pull.enabled",
-     "needs the sim station"),
-])
-def test_pull_errors_name_file_key_and_value(tmp_path, text, key, message):
-    path = _write(tmp_path, text)
-    with pytest.raises(ConfigError) as error:
-        load_scenario(path)
-    text = str(error.value)
-    assert text.startswith(f"{path}: {key}: "), text
-    assert message in text, text
-
-
-def test_a_pull_section_loads(tmp_path):
-    s = load_scenario(_write(tmp_path, "station: {pull: {enabled: true, direction: sideways, magnitude: 3, "
-                                       "onset: 2.5, duration: 0.2}}\nduration: 4.0\n"))
-    assert s.station.pull == ObjectPullConfig(True, "sideways", 3.0, 2.5, 0.2)
-    assert load_scenario().station.pull.enabled is False  # the shipped default pulls nothing
