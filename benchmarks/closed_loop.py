@@ -1,8 +1,10 @@
 """The whole loop's speed: real-time factor on one core and per-tick cost of the systems inside it.
 
 For each controller -- ``scripted`` (the clock demonstrator), ``expert`` (the state-feedback
-expert, :mod:`hybrid_ctrl.expert`), ``policy`` (the learned prior alone) and ``hybrid`` (the
-policy behind the safety filter, what the project runs) -- one episode per
+expert, :mod:`hybrid_ctrl.expert`), ``policy`` (the learned prior alone), ``hybrid`` (the
+policy behind the safety filter, what the project runs) and ``hybrid-estimated`` (the hybrid
+with ``labels: estimated``: the label estimator, :mod:`learned_prior.label_system`, in the
+labels source's place; its tick is ``labels``) -- one episode per
 object runs in a fresh process pinned to one core, and the benchmark prints JSON with
 
 - ``real_time_factor``: simulated over wall seconds of the whole episode (the diagram as built
@@ -20,7 +22,8 @@ object runs in a fresh process pinned to one core, and the benchmark prints JSON
   output) and the rest (the physics, Drake's framework, the log sinks).
 
 Run: ``python benchmarks/closed_loop.py [--objects potato_chip_cylinder,sponge] [--duration 8]
-[--core 1] [--checkpoint FILE] [--controllers scripted,expert,policy,hybrid]``. Goals: hybrid
+[--core 1] [--checkpoint FILE] [--label-estimator FILE]
+[--controllers scripted,expert,policy,hybrid,hybrid-estimated]``. Goals: hybrid
 >= 3x real time on one core, the policy + filter tick p99 <= 1 ms.
 """
 
@@ -34,7 +37,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-CONTROLLERS = ("scripted", "expert", "policy", "hybrid")
+CONTROLLERS = ("scripted", "expert", "policy", "hybrid", "hybrid-estimated")
 
 
 def _timed(cls, store: dict, key: str):
@@ -65,12 +68,13 @@ def _accumulated(cls, name: str, store: dict, key: str):
 
 
 def _episode(task) -> dict:
-    controller, obj, duration, core, checkpoint = task
+    controller, obj, duration, core, checkpoint, estimator = task
     if core is not None:
         os.sched_setaffinity(0, {core})
     from hybrid_ctrl.episode import run_episode  # noqa: PLC0415 (after pinning: the worker's own imports)
     from hybrid_ctrl.scenario import load_scenario, validate  # noqa: PLC0415
     from hybrid_ctrl.expert import StateExpert  # noqa: PLC0415
+    from learned_prior.label_system import LabelEstimatorSystem  # noqa: PLC0415
     from learned_prior.policy import PolicySystem  # noqa: PLC0415
     from plant.station import CommandSanitizer, ObjectPenetration  # noqa: PLC0415
     from plant.tactile_skin import TactileSkin  # noqa: PLC0415
@@ -80,6 +84,7 @@ def _episode(task) -> dict:
     station_cpu: dict = {}
     _timed(PolicySystem, times, "policy")
     _timed(StateExpert, times, "expert")
+    _timed(LabelEstimatorSystem, times, "labels")
     _timed(SafetyFilter, times, "filter")
     _timed(TactileSkin, times, "skin")
     for cls, names in ((CommandSanitizer, ("_remember", "_desired", "_commanded")), (ObjectPenetration, ("_calc",))):
@@ -91,7 +96,10 @@ def _episode(task) -> dict:
     scenario.duration = duration
     scenario.recording = scenario.meshcat = False
     scenario.controller = controller if controller in ("scripted", "expert") else "policy"
-    scenario.safety.enabled = controller == "hybrid"
+    scenario.safety.enabled = controller.startswith("hybrid")
+    if controller == "hybrid-estimated":
+        scenario.labels = "estimated"
+        scenario.label_estimator.checkpoint = estimator or ""
     if checkpoint:
         scenario.policy.checkpoint = checkpoint
     scenario.policy.threads = 1
@@ -124,11 +132,13 @@ def main(argv=None) -> dict:
     parser.add_argument("--duration", type=float, default=8.0)
     parser.add_argument("--core", type=int, default=1, help="CPU core each episode is pinned to (-1: none)")
     parser.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the shipped one)")
+    parser.add_argument("--label-estimator", default=None, help="label-estimator checkpoint (default: the shipped one)")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="a subset of " + ",".join(CONTROLLERS))
     args = parser.parse_args(argv)
     core = None if args.core < 0 else args.core
     controllers = [c for c in CONTROLLERS if c in args.controllers.split(",")]
-    tasks = [(c, o, args.duration, core, args.checkpoint) for c in controllers for o in args.objects.split(",")]
+    tasks = [(c, o, args.duration, core, args.checkpoint, args.label_estimator) for c in controllers
+             for o in args.objects.split(",")]
     ctx = multiprocessing.get_context("spawn")
     results = []
     for task in tasks:  # one at a time, each in a fresh process: no two simulations share the core

@@ -18,7 +18,7 @@ import hybrid_ctrl.commands as package
 from hybrid_ctrl import interrupts
 from plant.config import ConfigError
 
-ALIASES = {"demo": "simulate", "report": "experiment"}  # a command defined in another command's module
+ALIASES = {"demo": "simulate", "report": "experiment", "label-accuracy": "train_labels"}  # a command defined in another command's module
 
 
 def command_modules() -> list:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from hybrid_ctrl.parallel import BACKENDS, Backend
-from hybrid_ctrl.scenario import Scenario, load_scenario, validate
+from hybrid_ctrl.scenario import LABEL_SOURCES, Scenario, load_scenario, validate
 from plant.config import ConfigError
 from plant.objects import load_catalog
 
@@ -79,6 +79,39 @@ def add_policy_args(parser) -> None:
     parser.add_argument("--blend", type=number(0.0, 1.0), default=None, help="policy blend in (0, 1] (default 1)")
 
 
+def add_label_args(parser) -> None:
+    """``--labels`` (given or estimated from touch) and ``--label-estimator`` (its checkpoint)."""
+    parser.add_argument("--labels", choices=LABEL_SOURCES, default=None,
+                        help="given: the catalog's labels; estimated: from touch (default: the scenario's)")
+    parser.add_argument("--label-estimator", default=None,
+                        help="label-estimator checkpoint for --labels estimated (default: the scenario's, else the "
+                             "shipped learned_prior/data/label-estimator.pt)")
+    parser.add_argument("--unsure", default=None, metavar="NAME,NAME,NAME",
+                        help="what the policy reads for a pair not yet estimated (or with --labels unknown): one "
+                             "label of each pair, e.g. heavy,hard,slippery, or 'probabilities' (the estimate's; "
+                             "0.5 with --labels unknown) (default: the scenario's)")
+    parser.add_argument("--hold", type=number(0.0, 10.0, low_open=False), default=None,
+                        help="s: from first contact the filter holds while hardness or slipperiness is unsure, at "
+                             "most this long (0: never; default: the scenario's label_estimator.hold)")
+
+
+def apply_label_args(scenario: Scenario, args) -> None:
+    """``--labels``, ``--label-estimator``, ``--unsure`` and ``--hold`` onto ``scenario`` (those given)."""
+    if getattr(args, "hold", None) is not None:
+        scenario.label_estimator.hold = float(args.hold)
+    if getattr(args, "labels", None) is not None:
+        scenario.labels = args.labels
+    if getattr(args, "label_estimator", None) is not None:
+        scenario.label_estimator.checkpoint = str(args.label_estimator)
+    if getattr(args, "unsure", None) is not None:
+        scenario.label_estimator.unsure = unsure_names(args.unsure)
+
+
+def unsure_names(text: str) -> list:
+    """``--unsure``'s value as ``label_estimator.unsure``: names, or [] for ``probabilities``."""
+    return [] if text.strip() == "probabilities" else [n.strip() for n in text.split(",") if n.strip()]
+
+
 def add_scenario_args(parser, duration_default: Optional[float] = None) -> None:
     """``--scenario``, ``--catalog`` and ``--duration``, which every episode-running command takes."""
     parser.add_argument("--scenario", default=None, help="scenario YAML (default: sims/default.yaml)")
@@ -119,7 +152,8 @@ def batch_from_args(args) -> tuple:
 def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
     """The scenario of ``--scenario`` (the shipped default when absent) with the flags that are
     given applied (``--object``, ``--catalog``, ``--controller``, ``--checkpoint``, ``--blend``,
-    ``--duration``, ``--takeover``, ``--meshcat``, ``--out``), then validated as a whole. With ``--catalog`` and
+    ``--duration``, ``--takeover``, ``--labels``, ``--label-estimator``, ``--unsure``, ``--meshcat``,
+    ``--out``), then validated as a whole. With ``--catalog`` and
     no ``--object``, a catalog without the scenario's object runs its first object (commands
     that take ``--objects`` choose their own)."""
     path = getattr(args, "scenario", None)
@@ -141,6 +175,7 @@ def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
         if scenario.station.object not in names:  # a user catalog without the scenario's object
             scenario.station.object = names[0]
     _apply_policy_args(scenario, args, source)
+    apply_label_args(scenario, args)
     return validate(scenario, source)
 
 

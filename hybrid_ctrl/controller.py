@@ -35,7 +35,7 @@ from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
+from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain
 
 from hybrid_ctrl.disturbance import CommandDisturbance
 from hybrid_ctrl.expert import StateExpert
@@ -57,12 +57,12 @@ class ControllerHandles:
     """What :func:`add_controller` added to the builder."""
 
     controller: object  # the proposal source (JointTrajectorySource or the policy system)
-    labels: object  # ConstantVectorSource of the 6 labels
+    labels: object  # ConstantVectorSource of the 6 labels, or the LabelEstimatorSystem (labels: estimated)
     safety: Optional[object]  # safety_qp.system.SafetyFilter, or None (safety disabled)
     visualizer: Optional[object]  # safety_qp.meshcat_safety.SafetyVisualizer, or None
     proposal: object  # output port: the proposed joint targets
     command: object  # output port connected to the station's hand.position_command
-    label_values: np.ndarray  # (6,) what the labels source gives
+    label_values: np.ndarray  # (6,) what the labels source gives (0.5 each: estimated before contact, unknown)
     limits_object: Optional[str]  # the object name the filter's per-object overrides use
     initial_positions: np.ndarray  # (16,) the hand's start: the trajectory's first knot (open posture)
     ik_converged: Optional[bool]  # None for the policy (it plans nothing)
@@ -83,6 +83,9 @@ class ControllerHandles:
             out["policy.status"] = self.controller.GetOutputPort("status")
         if self.expert is not None:
             out["expert.phase"] = self.expert.GetOutputPort("phase")
+        if self.labels.HasOutputPort("status"):  # the label estimator
+            out["labels.status"] = self.labels.GetOutputPort("status")
+            out["labels.labels"] = self.labels.GetOutputPort("labels")
         return out
 
 
@@ -149,7 +152,12 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
     reads the station's ``object.state`` and ``label_command`` is its command for each visited state."""
     check_station(station_diagram, layout)
     label_values, limits_object = controller_labels(scenario, spec)
-    labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
+    if scenario.labels != "given":  # the filter knows neither the labels nor the object
+        label_values, limits_object = np.full(6, 0.5), None  # what it reads before it knows anything
+    if scenario.labels == "estimated":  # from touch
+        labels = _add_label_estimator(builder, station_diagram, scenario, layout)
+    else:  # given, or unknown: every class plausible for the filter
+        labels = builder.AddNamedSystem("labels", ConstantVectorSource(label_values))
     label_command, expert = None, None
     if scenario.controller == "expert" or scenario.expert_labels or scenario.takeover > 0:
         expert = _add_expert(builder, station_diagram, scenario, spec, layout)
@@ -229,12 +237,23 @@ def _add_safety(builder, station_diagram, scenario: Scenario, layout, limits_obj
     builder.Connect(proposal, safety.GetInputPort("proposal"))
     builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), safety.GetInputPort(ports.HAND_STATE))
     builder.Connect(station_diagram.GetOutputPort(ports.HAND_TACTILE), safety.GetInputPort(ports.HAND_TACTILE))
-    builder.Connect(labels.get_output_port(), safety.GetInputPort("labels"))
+    builder.Connect(labels.GetOutputPort("labels") if labels.HasOutputPort("labels") else labels.get_output_port(),
+                    safety.GetInputPort("labels"))
+    holds = []
     if station_diagram.HasOutputPort(ports.HARDWARE_FAULT):  # hold while the hand is not live
         fault = station_diagram.GetOutputPort(ports.HARDWARE_FAULT)
         flag = builder.AddNamedSystem("fault_flag", MatrixGain(np.eye(1, fault.size())))
         builder.Connect(fault, flag.get_input_port())
-        builder.Connect(flag.get_output_port(), safety.GetInputPort("hold"))
+        holds.append(flag.get_output_port())
+    if labels.HasOutputPort("hold") and scenario.label_estimator.hold > 0:  # wait for the estimate
+        holds.append(labels.GetOutputPort("hold"))
+    if len(holds) == 1:
+        builder.Connect(holds[0], safety.GetInputPort("hold"))
+    elif holds:  # either one holds (each is 0 or 1)
+        either = builder.AddNamedSystem("hold_either", Adder(len(holds), 1))
+        for k, port in enumerate(holds):
+            builder.Connect(port, either.get_input_port(k))
+        builder.Connect(either.get_output_port(), safety.GetInputPort("hold"))
     return safety
 
 
@@ -255,10 +274,31 @@ def _add_policy(builder: DiagramBuilder, station_diagram, scenario: Scenario, sp
     connect its inputs; the labels it reads are the controller's (:func:`planning_spec`), a
     ``controller_labels`` source when they differ from the filter's."""
     policy = builder.AddNamedSystem("controller", policy_system(scenario.policy, layout, scenario.control_period))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), policy.GetInputPort(ports.HAND_STATE))
+    builder.Connect(station_diagram.GetOutputPort(ports.HAND_TACTILE), policy.GetInputPort(ports.HAND_TACTILE))
+    if labels.HasOutputPort("policy_labels"):  # the estimator: its policy_labels output
+        builder.Connect(labels.GetOutputPort("policy_labels"), policy.GetInputPort("labels"))
+        return policy
+    if scenario.labels == "unknown":  # the unsure prior (label_estimator.unsure) or 0.5 for every label
+        prior = scenario.label_estimator.unsure
+        values = labels_from_names(prior, "<scenario>", "label_estimator.unsure") if prior else np.full(6, 0.5)
+        unknown = builder.AddNamedSystem("controller_labels", ConstantVectorSource(np.asarray(values, float)))
+        builder.Connect(unknown.get_output_port(), policy.GetInputPort("labels"))
+        return policy
     planned = np.asarray(planning_spec(scenario, spec).labels, dtype=float)
     if not np.array_equal(planned, label_values):
         labels = builder.AddNamedSystem("controller_labels", ConstantVectorSource(planned))
-    builder.Connect(station_diagram.GetOutputPort(ports.HAND_STATE), policy.GetInputPort(ports.HAND_STATE))
-    builder.Connect(station_diagram.GetOutputPort(ports.HAND_TACTILE), policy.GetInputPort(ports.HAND_TACTILE))
     builder.Connect(labels.get_output_port(), policy.GetInputPort("labels"))
     return policy
+
+
+def _add_label_estimator(builder, station_diagram, scenario: Scenario, layout):
+    """The label estimator (:class:`learned_prior.label_system.LabelEstimatorSystem`, named
+    ``labels``) reading the station's hand state and skin; latched at the filter's confidence."""
+    from learned_prior.label_system import label_estimator_system
+
+    estimator = builder.AddNamedSystem("labels", label_estimator_system(
+        scenario.label_estimator, layout, scenario.control_period, scenario.safety.label_confidence))
+    for name in (ports.HAND_STATE, ports.HAND_TACTILE):
+        builder.Connect(station_diagram.GetOutputPort(name), estimator.GetInputPort(name))
+    return estimator

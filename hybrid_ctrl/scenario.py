@@ -33,6 +33,7 @@ import numpy as np
 from hybrid_ctrl.expert import ExpertConfig
 from hybrid_ctrl.scripted import ScriptedGraspConfig
 from learned_prior.config import PolicyConfig, policy_checkpoint, validate_policy  # noqa: F401 (re-exported)
+from learned_prior.config import TRAINED_PERIOD, LabelEstimatorConfig, estimator_checkpoint
 from plant.config import ConfigError, bounded, check_ranges, load_typed
 from plant.hardware_emulator import EmulatorConfig
 from plant.hardware_station import HardwareConfig
@@ -45,6 +46,7 @@ from safety_qp.limits import load_limits
 from sims import scenario_path
 
 CONTROLLERS = ("scripted", "policy", "expert")
+LABEL_SOURCES = ("given", "estimated", "unknown")
 STATION_TYPES = ("sim", "hardware")
 MAX_DURATION = 600.0  # s, the longest episode a scenario may ask for
 MAX_STEPS = 1_000_000  # simulation steps (duration / station.time_step) one episode may take
@@ -94,6 +96,12 @@ class Scenario:
     # [heavy, hard, slippery]: the demonstrator squeezes as for a heavy, hard, slippery object);
     # empty: the object's labels. The filter's labels are safety.labels_override.
     controller_labels_override: List[str] = field(default_factory=list)
+    # where the filter's and the policy's labels come from: "given" (the catalog's, a constant
+    # source), "estimated" (learned_prior.label_system: from touch, by label_estimator's checkpoint)
+    # or "unknown" (nobody is told: the filter 0.5 for every label, the cautious row over all
+    # classes; the policy label_estimator.unsure, or 0.5)
+    labels: str = "given"
+    label_estimator: LabelEstimatorConfig = field(default_factory=LabelEstimatorConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)  # the state-feedback expert's thresholds
     # s; > 0: the scenario's controller drives until then, the expert (hybrid_ctrl.expert) after,
     # behind the filter when the scenario has one (sim only)
@@ -141,6 +149,7 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
         _validate_policy(scenario, source)
     if scenario.controller_labels_override:
         labels_from_names(scenario.controller_labels_override, source, "controller_labels_override")
+    _validate_label_source(scenario, source)
     _validate_hardware(scenario, source)
     for key in ("expert_labels", "takeover"):
         if getattr(scenario, key) and scenario.station_type != "sim":
@@ -150,6 +159,47 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> Scenario:
     _validate_scripted(scenario.scripted, source)
     _validate_pull(scenario, source)
     return scenario
+
+
+def _validate_label_source(scenario: Scenario, source: str) -> None:
+    """``labels``: given, estimated or unknown; the last two take no label override, and
+    estimated needs a readable estimator checkpoint for the station's skin layout and the
+    estimator's 10 ms period."""
+    if scenario.labels not in LABEL_SOURCES:
+        raise ConfigError(source, "labels", f"expected one of {', '.join(LABEL_SOURCES)}, got {scenario.labels!r}")
+    est = scenario.label_estimator
+    if est.confirm_ticks < 1:
+        raise ConfigError(source, "label_estimator.confirm_ticks", f"expected an integer >= 1, got {est.confirm_ticks!r}")
+    if est.unsure:
+        labels_from_names(est.unsure, source, "label_estimator.unsure")
+    if scenario.labels == "given":
+        return
+    for key in ("controller_labels_override", "safety.labels_override"):
+        value = scenario.controller_labels_override if key.startswith("controller") else scenario.safety.labels_override
+        if value:
+            raise ConfigError(source, key, f"labels: {scenario.labels} tells no one the object's labels; an "
+                                           f"override {value!r} contradicts it (use labels: given)")
+    if scenario.labels == "unknown":
+        return
+    if abs(scenario.control_period - TRAINED_PERIOD) > 1e-9:
+        raise ConfigError(source, "control_period", f"labels: estimated runs the estimator at the "
+                                                    f"{TRAINED_PERIOD} s it was trained at, got {scenario.control_period}")
+    from learned_prior.checkpoint import CheckpointError
+    from learned_prior.label_estimator import read_estimator
+
+    path = estimator_checkpoint(est)
+    try:
+        ckpt = read_estimator(path)
+    except CheckpointError as error:
+        raise ConfigError(source, "label_estimator.checkpoint", str(error)) from None
+    layout = scenario.station.skin_layout if scenario.station_type == "sim" else (
+        scenario.hardware.skin_layout or scenario.station.skin_layout)
+    from plant.skin_layout import load_layout
+
+    fingerprint = load_layout(layout).fingerprint
+    if ckpt["layout"]["fingerprint"] != fingerprint:
+        raise ConfigError(source, "label_estimator.checkpoint",
+                          f"{path} was trained for skin layout {ckpt['layout']['name']!r}, the station has {layout!r}")
 
 
 def _validate_pull(scenario: Scenario, source: str) -> None:

@@ -32,14 +32,14 @@ from plant import ports
 from plant.allegro_figures import PARTS
 from plant.config import ConfigError
 from plant.jsonio import write_json_atomic
-from plant.labels import label_names_of
+from plant.labels import LABEL_PAIRS, label_names_of
 from plant.meshcat_skin import save_recording
 from plant.object_pull import ObjectPullConfig, pull_direction
 from plant.objects import ObjectSpec
 from plant.watchdog import reason_names
 from safety_qp.row_in_force import describe, row_in_force
 from safety_qp.system import (STATUS_CLAMPED, STATUS_CLASS, STATUS_FALLBACKS, STATUS_LIMIT, STATUS_PLAUSIBLE,
-                              STATUS_SOLVER)
+                              STATUS_HELD, STATUS_SOLVER)
 
 FINGER_FORCE_ORDER = PARTS  # per-part force columns: index, middle, ring, thumb, palm
 
@@ -112,7 +112,7 @@ def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHand
     name, plausible_keys = describe(index, plausible)
     out = {
         "safety_enabled": bool(scenario.safety.enabled),
-        "safety_labels": label_names_of(handles.label_values),
+        "safety_labels": label_names_of(handles.label_values) if scenario.labels == "given" else scenario.labels,
         "controller_labels": planning_spec(scenario, spec).label_names,
         "safety_limits_row": name,
         "safety_limits_class_index": index,
@@ -122,10 +122,12 @@ def safety_summary(scenario: Scenario, spec: ObjectSpec, handles: ControllerHand
         "safety_fallbacks": None,
         "safety_clamped_fraction": None,
         "safety_ticks": 0,
+        "safety_held_ticks": 0,
     }
     if status is not None and status.size:
         ran = status[STATUS_SOLVER] != 0
         out["safety_ticks"] = int(ran.sum())
+        out["safety_held_ticks"] = int((status[STATUS_SOLVER] == STATUS_HELD).sum())  # a fault, or waiting for labels
         out["safety_fallbacks"] = int(status[STATUS_FALLBACKS, -1])
         out["safety_clamped_fraction"] = float(status[STATUS_CLAMPED, ran].mean()) if ran.any() else 0.0
     return out
@@ -215,12 +217,39 @@ def episode_summary(hd: HybridDiagram, context, wall: float) -> dict:
         **policy_summary(scenario, hd.log("policy.status", context) if "policy.status" in hd.logs else None),
         **driver_summary(scenario, hd.log_times(context),
                          hd.log("expert.phase", context)[0] if "expert.phase" in hd.logs else None),
+        **label_estimate_summary(spec.labels, hd.log("labels.status", context) if "labels.status" in hd.logs else None,
+                                 hd.log("labels.labels", context) if "labels.labels" in hd.logs else None),
     }
     summary.update(_sim_fields(hd, context, normal_total) if hd.emulator is None and hd.station_type == "sim"
                    else _hardware_fields(hd, context))
     summary["safety_excursions"] = force_excursions(forces, in_force[3], FINGER_FORCE_ORDER, hd.log_times(context))
     summary["scenario"] = asdict(scenario)
     return summary
+
+
+def label_estimate_summary(truth, status: Optional[np.ndarray], labels: Optional[np.ndarray]) -> dict:
+    """The ``label_estimate`` block of a ``labels: estimated`` run ({} otherwise), from the
+    estimator's logged ``status`` (8, T) and ``labels`` (6, T) (:mod:`learned_prior.label_system`):
+    ``first_contact`` (s, None without one), per pair (``weight``, ``hardness``, ``slipperiness``)
+    the estimate at the end (``estimate``: the pair's name on the side of the larger probability,
+    ``probability`` of that name), ``confident_at`` (s after first contact at which it latched,
+    None if never), ``correct`` (estimate equals the object's label); ``all_correct`` and
+    ``all_confident`` over the three, and ``passes`` (network evaluations)."""
+    if status is None or labels is None or not status.size:
+        return {}
+    end, last = status[:, -1], labels[:, -1]
+    truth = np.asarray(truth, float)
+    pairs = {}
+    for j, (key, names) in enumerate(zip(("weight", "hardness", "slipperiness"), LABEL_PAIRS)):
+        a, b = float(last[2 * j]), float(last[2 * j + 1])
+        pick = 1 if b > a else 0
+        pairs[key] = {"estimate": names[pick], "probability": max(a, b),
+                      "confident_at": float(end[1 + j]) if end[1 + j] >= 0 else None,
+                      "correct": bool(truth[2 * j + pick] == 1.0)}
+    return {"label_estimate": {"first_contact": float(end[0]) if end[0] >= 0 else None, **pairs,
+                               "all_correct": all(p["correct"] for p in pairs.values()),
+                               "all_confident": all(p["confident_at"] is not None for p in pairs.values()),
+                               "passes": int(end[5])}}
 
 
 def driver_summary(scenario: Scenario, times: np.ndarray, phase: Optional[np.ndarray]) -> dict:
@@ -356,6 +385,16 @@ def _hardware_fields(hd: HybridDiagram, context) -> dict:
     }
 
 
+def unit_quaternions(pose: np.ndarray) -> np.ndarray:
+    """``pose`` (T, 7) [qw qx qy qz x y z] with each quaternion scaled to unit norm: a free
+    body's state quaternion drifts off the unit sphere between steps (|q| up to ~1.002), and
+    the pose it stands for is the normalised one; a zero quaternion is left as it is."""
+    out = np.array(pose, dtype=float, copy=True)
+    norms = np.linalg.norm(out[:, :4], axis=1, keepdims=True)
+    np.divide(out[:, :4], norms, out=out[:, :4], where=norms > 0)
+    return out
+
+
 def trajectory(hd: HybridDiagram, context) -> dict:
     """The run's arrays at the control period: ``time`` (T,), ``q_measured`` and ``q_commanded``
     (T,16), ``tactile`` (T,3N), ``finger_force`` (T,5); sim only: ``object_pose`` (T,7)
@@ -376,7 +415,7 @@ def trajectory(hd: HybridDiagram, context) -> dict:
         "finger_force": forces,
     }
     if ports.OBJECT_STATE in hd.logs:
-        out["object_pose"] = hd.log(ports.OBJECT_STATE, context)[:7].T
+        out["object_pose"] = unit_quaternions(hd.log(ports.OBJECT_STATE, context)[:7].T)
     if ports.HAND_UNSENSED_EXTERNAL_FORCE in hd.logs:  # (T, B) N, per skinned body (layout.body_names)
         out["unsensed_force"] = unsensed_magnitudes(hd.log(ports.HAND_UNSENSED_EXTERNAL_FORCE, context),
                                                     len(hd.layout.body_names)).T

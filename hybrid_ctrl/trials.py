@@ -28,9 +28,10 @@ TRIAL_KEYS = ("object", "label_class", "trial", "success", "off_desk", "palm_dis
               "peak_total_normal_force", "final_total_normal_force", "peak_taxel_normal_force", "compression_peak_mm",
               "compression_final_mm", "lift", "initial_pose", "final_pose", "real_time_factor", "peak_all_contact_force",
               "safety_total_limit", "safety_max_force_ratio", "safety_clamped_fraction", "safety_excursions",
-              "traces", "pull")
+              "traces", "pull", "label_estimate")
 # traces: 10 Hz force and compression (hybrid_ctrl.summary.traces); pull: the summary's pull block
-# (hybrid_ctrl.summary.pull_summary), None without a pull
+# (hybrid_ctrl.summary.pull_summary), None without a pull; label_estimate: the summary's block of a
+# labels: estimated run (hybrid_ctrl.summary.label_estimate_summary), None with given labels
 LONG_EXCURSION_STEPS = 2  # an excursion over 1.1x the class limit lasting more than this many ticks is "long"
 
 

@@ -193,6 +193,18 @@ def read_checkpoint(path, map_location="cpu", cached: bool = False) -> dict:
         ckpt = read_checkpoint(path, map_location)
         _KEPT["last"] = (identity, ckpt)  # a file that fails its checks is not kept
         return ckpt
+    ckpt = read_format(path, FORMAT, FORMAT_VERSION, ("model", "layout", "state_dict", "label_names"),
+                       "hybrid-ctrl checkpoint", map_location)
+    _check_entries(ckpt, path)
+    if tuple(ckpt["label_names"]) != LABEL_NAMES:
+        raise CheckpointError(f"{path}: label order {ckpt['label_names']} differs from {list(LABEL_NAMES)}")
+    return ckpt
+
+
+def read_format(path, fmt: str, version: int, required, kind: str, map_location="cpu") -> dict:
+    """The dict a checkpoint file of format ``fmt`` holds: CRC-checked (:func:`check_integrity`),
+    loaded with ``weights_only=True``, its ``format``, ``format_version`` and ``required`` keys
+    checked; CheckpointError naming the file otherwise (``kind`` names what was expected)."""
     check_integrity(path)
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
@@ -202,17 +214,14 @@ def read_checkpoint(path, map_location="cpu", cached: bool = False) -> dict:
         detail = unsafe[0] if unsafe else (lines[0] if lines else "")
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt?): "
                               f"{type(error).__name__}: {detail}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a hybrid-ctrl checkpoint (no format {FORMAT!r})")
-    if ckpt.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint format_version {ckpt.get('format_version')!r} is not "
-                              f"supported (this reader reads {FORMAT_VERSION})")
-    for key in ("model", "layout", "state_dict", "label_names"):
+    if not isinstance(ckpt, dict) or ckpt.get("format") != fmt:
+        raise CheckpointError(f"{path}: not a {kind} (no format {fmt!r})")
+    if ckpt.get("format_version") != version:
+        raise CheckpointError(f"{path}: {kind} format_version {ckpt.get('format_version')!r} is not "
+                              f"supported (this reader reads {version})")
+    for key in required:
         if key not in ckpt:
             raise CheckpointError(f"{path}: checkpoint lacks {key!r}")
-    _check_entries(ckpt, path)
-    if tuple(ckpt["label_names"]) != LABEL_NAMES:
-        raise CheckpointError(f"{path}: label order {ckpt['label_names']} differs from {list(LABEL_NAMES)}")
     return ckpt
 
 

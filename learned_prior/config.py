@@ -29,6 +29,9 @@ from plant.config import ConfigError
 from plant.skin_layout import load_layout
 
 DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "gcn-compact.pt"  # the shipped policy (package data)
+DEFAULT_ESTIMATOR = Path(__file__).parent / "data" / "label-estimator.pt"  # the shipped label estimator
+TRAINED_PERIOD = 0.01  # s: the rate the label estimator's windows and elapsed times assume (100 Hz)
+CONFIRM_TICKS = 5  # consecutive sure ticks before an estimated pair latches
 
 
 @dataclass
@@ -94,3 +97,28 @@ def validate_policy(policy: PolicyConfig, layout_name: str, source: str = "<scen
     except CheckpointError as error:
         raise ConfigError(source, "policy.checkpoint", str(error)) from None
     return policy
+
+
+@dataclass
+class LabelEstimatorConfig:
+    """``label_estimator:`` in a scenario (read when ``labels: estimated``).
+
+    ``checkpoint``: a ``hybrid-ctrl train-labels`` checkpoint; empty: the shipped
+    ``learned_prior/data/label-estimator.pt``. ``unsure``: what the policy reads for a pair that
+    has not latched: one label name of each pair, that pair's 0/1 until it latches (the default
+    ``[heavy, hard, non_slippery]``: the prior with which the shipped policy touched and lifted
+    the most objects told nothing, docs/labels.md); empty: the estimator's current probabilities.
+    ``confirm_ticks``: consecutive sure ticks before a pair latches. ``hold`` (s, 0: off): from
+    the first contact the filter holds its command (its ``hold`` input) while hardness or
+    slipperiness has not latched, for at most ``hold`` s, so the policy reads those labels
+    before the grasp goes on."""
+
+    checkpoint: str = ""
+    unsure: List[str] = field(default_factory=lambda: ["heavy", "hard", "non_slippery"])
+    confirm_ticks: int = CONFIRM_TICKS
+    hold: float = 0.6  # s (0: never)
+
+
+def estimator_checkpoint(config: LabelEstimatorConfig) -> Path:
+    """The label-estimator checkpoint ``config`` names (the shipped one when empty)."""
+    return Path(config.checkpoint) if config.checkpoint else DEFAULT_ESTIMATOR

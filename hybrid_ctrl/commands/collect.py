@@ -15,7 +15,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hybrid_ctrl.cli_args import add_backend_args, add_scenario_args, backend_from_args, integer, output_file
+from hybrid_ctrl.cli_args import (add_backend_args, add_label_args, add_scenario_args, backend_from_args, integer,
+                                  output_file, unsure_names)
 from hybrid_ctrl.demos.collect import DRAW_STRIDE, CollectConfig, collect
 from hybrid_ctrl.scenario import CONTROLLERS
 from learned_prior.demos import DemoFormatError, complete_ids, open_demos
@@ -31,6 +32,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", type=output_file((".h5", ".hdf5")), default=Path("demos.h5"))
     add_backend_args(p, "trial slots")
     add_scenario_args(p, duration_default=17.0)
+    add_label_args(p)
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0, help="seed of the pose randomisation")
     p.add_argument("--max-attempts-per-trial", dest="max_attempts", type=integer(1, 100), default=3)
     p.add_argument("--keep-failed", action="store_true",
@@ -55,7 +57,9 @@ def run(args) -> int:
     cfg = CollectConfig(out=Path(args.out), objects=args.objects, trials=args.trials, backend=backend_from_args(args),
                         controller=args.controller,
                         scenario=args.scenario, catalog=args.catalog, seed=args.seed, duration=args.duration,
-                        max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress)
+                        max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress,
+                        labels=args.labels, label_estimator=args.label_estimator,
+                        unsure=unsure_names(args.unsure) if args.unsure is not None else None, hold=args.hold)
     try:
         result = collect(cfg)
     except DemoFormatError as error:

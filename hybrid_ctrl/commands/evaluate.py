@@ -20,6 +20,7 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="N randomised trials per object; per-object and overall success")
     p.add_argument("--controller", default=None, choices=CONTROLLERS, help="default: the scenario's")
     cli_args.add_policy_args(p)
+    cli_args.add_label_args(p)
     p.add_argument("--takeover", type=cli_args.number(0.0, 600.0),
                    default=None, help="s: the scenario's controller drives until then, the expert after")
     p.add_argument("--objects", default="train", help="train, untrained, all or NAME,NAME,...")

@@ -5,7 +5,7 @@ verdict line: success, the peak total force against the class limit, the ticks t
 import json
 from pathlib import Path
 
-from hybrid_ctrl.cli_args import add_policy_args, add_scenario_args, integer, scenario_from_args
+from hybrid_ctrl.cli_args import add_label_args, add_policy_args, add_scenario_args, integer, scenario_from_args
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.scenario import CONTROLLERS
 from hybrid_ctrl.summary import claim_output_dir
@@ -67,6 +67,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--object", default=None)
     p.add_argument("--controller", default=None, choices=CONTROLLERS)
     add_policy_args(p)
+    add_label_args(p)
     add_scenario_args(p)
     p.add_argument("--out", default=None, help="output folder (default: the scenario's output_dir)")
     p.add_argument("--force", action="store_true", help="replace an earlier run's summary in --out")

@@ -78,6 +78,10 @@ class CollectConfig:
     max_attempts: int = 3
     keep_failed: bool = False
     progress: bool = True
+    labels: Optional[str] = None  # replaces the scenario's labels (given, estimated, unknown)
+    label_estimator: Optional[str] = None  # replaces label_estimator.checkpoint
+    unsure: Optional[List[str]] = None  # replaces label_estimator.unsure
+    hold: Optional[float] = None  # replaces label_estimator.hold
 
 
 @dataclass
@@ -96,10 +100,21 @@ def base_scenario(cfg: CollectConfig):
         scenario.controller = cfg.controller
     if cfg.catalog:
         scenario.station.catalog = str(cfg.catalog)
+        names = load_catalog(scenario.station.catalog).names()
+        if scenario.station.object not in names:  # slots set the object; validation needs one of the catalog's
+            scenario.station.object = names[0]
     scenario.duration = float(cfg.duration)
     scenario.recording = False
     scenario.meshcat = False
     scenario.randomization.seed = int(cfg.seed)
+    if cfg.labels is not None:
+        scenario.labels = cfg.labels
+    if cfg.label_estimator is not None:
+        scenario.label_estimator.checkpoint = str(cfg.label_estimator)
+    if cfg.unsure is not None:
+        scenario.label_estimator.unsure = list(cfg.unsure)
+    if cfg.hold is not None:
+        scenario.label_estimator.hold = float(cfg.hold)
     return validate(scenario, str(cfg.scenario or "collect"))
 
 

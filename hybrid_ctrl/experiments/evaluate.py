@@ -11,7 +11,7 @@ from typing import Dict, List, Optional
 
 from hybrid_ctrl.controller import load_safety_limits
 from hybrid_ctrl.parallel import Backend
-from hybrid_ctrl.scenario import Scenario, policy_checkpoint
+from hybrid_ctrl.scenario import Scenario, estimator_checkpoint, policy_checkpoint
 from hybrid_ctrl.trials import (finished_in_partial, wilson_interval, long_excursions, max_present, mean_present, median_present,
                                 partial_path, run_trials)
 from plant.jsonio import write_json_atomic
@@ -57,6 +57,7 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
             "peak_ratio_mean": mean_present(r["safety_max_force_ratio"] for r in rows),
             "clamped_fraction_mean": mean_present(r["safety_clamped_fraction"] for r in rows),
             "long_excursions": sum(long_excursions(r) for r in rows),
+            **estimate_rates(rows),
         }
     return {
         "controller": scenario.controller,
@@ -70,8 +71,29 @@ def evaluate(scenario: Scenario, objects: List[str], trials: int, seed: int, wor
         "success_interval_95": list(wilson_interval(sum(bool(r["success"]) for r in results), len(results))),
         "median_peak_ratio": median_present(r["safety_max_force_ratio"] for r in results),
         "runs_with_long_excursions": sum(1 for r in results if long_excursions(r)),
+        "labels": scenario.labels,
+        **({"label_estimator": str(estimator_checkpoint(scenario.label_estimator)), **estimate_rates(results)}
+           if scenario.labels == "estimated" else {}),
         "results": results,
     }
+
+
+ESTIMATE_PAIRS = ("weight", "hardness", "slipperiness")
+
+
+def estimate_rates(rows: List[Dict]) -> Dict:
+    """With estimated labels: ``estimate_correct`` and ``estimate_confident`` (fractions of the
+    rows, per pair and ``all``) and ``estimate_confident_at_median`` (s after first contact,
+    per pair); {} when no row has a ``label_estimate``."""
+    blocks = [r["label_estimate"] for r in rows if r.get("label_estimate")]
+    if not blocks:
+        return {}
+    correct = {k: sum(b[k]["correct"] for b in blocks) / len(blocks) for k in ESTIMATE_PAIRS}
+    correct["all"] = sum(b["all_correct"] for b in blocks) / len(blocks)
+    confident = {k: sum(b[k]["confident_at"] is not None for b in blocks) / len(blocks) for k in ESTIMATE_PAIRS}
+    confident["all"] = sum(b["all_confident"] for b in blocks) / len(blocks)
+    at = {k: median_present(b[k]["confident_at"] for b in blocks) for k in ESTIMATE_PAIRS}
+    return {"estimate_correct": correct, "estimate_confident": confident, "estimate_confident_at_median": at}
 
 
 def write_report(report: Dict, path: Optional[Path | str]) -> None:
@@ -98,6 +120,11 @@ def format_table(report: Dict) -> str:
                  "the taxels (simulation only); both means of each trial's peak")
     if "taxel_limit" in report:
         lines.append(f"taxel max: the hardest-pressed taxel of any trial (the skin's limit: {report['taxel_limit']:g} N)")
+    if report.get("estimate_correct"):
+        right, sure = report["estimate_correct"], report["estimate_confident"]
+        lines.append("labels estimated from touch: right at the end " +
+                     ", ".join(f"{k} {right[k]:.3f}" for k in (*ESTIMATE_PAIRS, "all")) + "; confident " +
+                     ", ".join(f"{k} {sure[k]:.3f}" for k in (*ESTIMATE_PAIRS, "all")))
     lo, hi = report.get("success_interval_95", (None, None))
     interval = f" (95 % Wilson interval {lo:.3f}-{hi:.3f})" if lo is not None else ""
     lines.append(f"overall success rate: {report['success_rate']:.3f}{interval}")

@@ -159,3 +159,29 @@ def test_spawned_workers_reproduce_the_in_process_run(tmp_path):
     for tid in a.ids:
         for name in demos.ARRAYS:
             np.testing.assert_array_equal(getattr(a[tid], name), getattr(b[tid], name), err_msg=f"{tid} {name}")
+
+
+def test_a_catalog_without_the_scenarios_object_collects_its_own(tmp_path):
+    """sims/default.yaml names the chip cylinder; a drawn catalog has other names."""
+    from plant.families import catalog_yaml, draw_catalog
+
+    drawn = draw_catalog(1, seed=3, classes=["light-hard-non_slippery"])
+    path = tmp_path / "drawn.yaml"
+    path.write_text(catalog_yaml(drawn, "# drawn"))
+    name = drawn.names()[0]
+    result = collect(CollectConfig(tmp_path / "d.h5", catalog=str(path), **{
+        **SHORT, "objects": "all", "duration": 0.3, "trials": 1}))
+    assert result.collected == [f"{name}/0000"]
+
+
+def test_the_label_flags_reach_the_collected_scenario(tmp_path):
+    import json
+
+    out = tmp_path / "unknown.h5"
+    assert main(["collect", "--controller", "policy", "--labels", "unknown", "--unsure", "heavy,hard,slippery",
+                 "--hold", "0", "--objects", "sponge", "--trials", "1", "--duration", "0.3", "--keep-failed",
+                 "--max-attempts-per-trial", "1", "--no-progress", "--no-summary", "--out", str(out)]) == 0
+    trial = load_demos(out)[0]
+    scenario = json.loads(trial.attrs["scenario"])
+    assert scenario["labels"] == "unknown" and scenario["label_estimator"]["unsure"] == ["heavy", "hard", "slippery"]
+    assert scenario["label_estimator"]["hold"] == 0.0

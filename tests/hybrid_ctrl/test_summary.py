@@ -96,3 +96,14 @@ def test_a_short_episode_with_a_pull_reports_the_pull_block():
     still = pull_summary(PURSE, ObjectPullConfig(enabled=True, onset=1.5), s.station.hand_height,
                          quiet["trajectory"]["time"], quiet["trajectory"]["object_pose"].T, quiet["success"])
     assert still["max_displacement_along_pull"] < 0.3 * block["max_displacement_along_pull"]
+
+
+def test_a_logged_pose_carries_a_unit_quaternion():
+    from hybrid_ctrl.summary import unit_quaternions
+
+    pose = np.array([[1.0012, 0.0, 0.0, 0.0, 0.1, 0.0, 0.02], [0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.02],
+                     [0.6, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    out = unit_quaternions(pose)
+    np.testing.assert_allclose(out[0], [1, 0, 0, 0, 0.1, 0, 0.02])
+    np.testing.assert_allclose(out[1], pose[1])  # a zero quaternion stays as it is
+    np.testing.assert_allclose(out[2], pose[2])
