@@ -296,9 +296,9 @@ def plot_confusion(sets, path: Path) -> Optional[Path]:
             ax.set_xticks([0, 1], pairs[j])
             ax.set_yticks([0, 1], pairs[j])
             acc = m["per_property"][prop]["accuracy"]
-            ax.set_title(f"{name}: {prop} {acc:.2f}")
+            ax.set_title(f"{prop}: {acc:.2f}")
             ax.set_xlabel("estimated at %.1f s" % m["at_s"])
-            ax.set_ylabel("true")
+            ax.set_ylabel(f"{name}\ntrue" if j == 0 else "true")
         c = np.array(m["confusion"]["class"]["counts"])
         ax = row[3]
         ax.imshow(c, cmap="Blues")
@@ -309,7 +309,7 @@ def plot_confusion(sets, path: Path) -> Optional[Path]:
             for b in range(8):
                 if c[a, b]:
                     ax.text(b, a, str(c[a, b]), ha="center", va="center", fontsize=8)
-        ax.set_title(f"{name}: class (all three right {m['all_three']:.2f})")
+        ax.set_title(f"class (all three right {m['all_three']:.2f})")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
