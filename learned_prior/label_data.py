@@ -46,6 +46,7 @@ class TouchTrial:
     properties: np.ndarray  # (3,) 0/1
     contact: int  # first-contact tick
     rate: float = 100.0
+    lift: Optional[int] = None  # lift-off tick (the object 3 mm above its start; None: never, or no pose)
 
 
 @dataclass
@@ -78,6 +79,19 @@ class TouchSamples:
         return torch.from_numpy(windows), torch.from_numpy(g.astype(np.float32)), torch.from_numpy(targets)
 
 
+LIFT_HEIGHT = 0.003  # m above its start: the object has left the desk (hybrid_ctrl.success's off-desk margin)
+
+
+def lift_off(trial) -> Optional[int]:
+    """The first tick at which the object's centre is :data:`LIFT_HEIGHT` above its start
+    (``object_pose`` z), None if it never is or the trial has no pose (a real recording)."""
+    if trial.attrs.get("has_object_pose") is False:
+        return None
+    z = np.asarray(trial.object_pose, float)[:, 6]
+    hits = np.flatnonzero(z > z[0] + LIFT_HEIGHT)
+    return int(hits[0]) if hits.size else None
+
+
 def touch_trials(trials: Iterable, config: EstimatorConfig) -> List[TouchTrial]:
     """The trials (``learned_prior.demos.Trial``) that touch, with their first-contact tick."""
     out = []
@@ -90,7 +104,8 @@ def touch_trials(trials: Iterable, config: EstimatorConfig) -> List[TouchTrial]:
             continue
         dt = float(np.median(np.diff(t.time))) if len(t.time) > 1 else 0.01
         out.append(TouchTrial(t.id, str(t.attrs.get("object", t.id.split("/")[0])), tactile,
-                              np.asarray(t.q_measured, float), true_properties(t.labels), i0, round(1.0 / dt, 6)))
+                              np.asarray(t.q_measured, float), true_properties(t.labels), i0, round(1.0 / dt, 6),
+                              lift_off(t)))
     return out
 
 

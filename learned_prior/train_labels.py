@@ -16,7 +16,9 @@ probability is at least :math:`\tau` or at most :math:`1 - \tau` (:math:`\tau` =
 the filter's ``safety.label_confidence``), on the side of the last of them. The decision *at*
 time :math:`e` after contact is the latched side where it latched by then, else the side of
 the probability at :math:`e`. Accuracy at :math:`e` (1.0 s by default) is the fraction of
-trials whose decision is the true label; ``confident_by`` the fraction latched by then.
+trials whose decision is the true label; ``confident_by`` the fraction latched by then. Weight
+shows only once the fingers carry the object, so it is decided 0.5 s after the lift-off
+(:func:`learned_prior.label_data.lift_off`) where that comes later than :math:`e`.
 
 **Resuming.** ``last.pt`` is written after every epoch with the optimiser's and the shuffling
 generator's state; a rerun with the same output folder continues from it (``resume``).
@@ -50,6 +52,7 @@ from plant.labels import CLASS_KEYS
 from plant.skin_layout import load_layout
 
 LATCH_THRESHOLD = 0.9  # safety.label_confidence's default
+WEIGHT_AFTER_LIFT = 0.5  # s after lift-off at which weight is judged (when that is later than ``at``)
 
 
 @dataclass
@@ -220,20 +223,33 @@ def trial_probabilities(net: LabelEstimatorNet, tr: TouchTrial, until: float, ba
 
 
 def measure(net: LabelEstimatorNet, trials: List[TouchTrial], at: float = 1.0, threshold: float = LATCH_THRESHOLD,
-            confirm_ticks: int = CONFIRM_TICKS) -> dict:
-    """Accuracy at ``at`` s after contact per property, per object and over all, the fraction
-    latched by then, latched-and-wrong counts, 2x2 confusion per property and the 8-class
-    confusion (module docstring)."""
+            confirm_ticks: int = CONFIRM_TICKS, weight_after_lift: Optional[float] = WEIGHT_AFTER_LIFT) -> dict:
+    """Accuracy per property, per object and over all, the fraction latched by the decision's
+    time, latched-and-wrong counts, 2x2 confusion per property and the 8-class confusion
+    (module docstring). Hardness and slipperiness are decided ``at`` s after first contact;
+    weight, which shows only once the fingers carry the object, ``weight_after_lift`` s after
+    the lift-off (:func:`learned_prior.label_data.lift_off`) or ``at`` s after contact,
+    whichever is later (``at`` for a trial that never lifts; None: ``at`` always)."""
     rows = []
     for tr in trials:
-        p = trial_probabilities(net, tr, at)
-        choice, tick = latch(p, threshold, confirm_ticks)
-        final = (p[-1] >= 0.5).astype(int) if len(p) else np.zeros(3, int)
-        decision = np.where(choice >= 0, choice, final)
+        weight_at = at
+        if weight_after_lift is not None and tr.lift is not None:
+            weight_at = max(at, (tr.lift - tr.contact) / tr.rate + weight_after_lift)
+        p_all = trial_probabilities(net, tr, weight_at)
+        n_at = min(len(p_all), int(round(at * tr.rate)) + 1)
+        decision, latched, latched_at = np.zeros(3, int), np.zeros(3, bool), [None, None, None]
+        for j in range(3):
+            p = p_all if j == 0 else p_all[:n_at]
+            choice, tick = latch(p[:, j:j + 1], threshold, confirm_ticks)
+            final = int(p[-1, j] >= 0.5) if len(p) else 0
+            decision[j] = choice[0] if choice[0] >= 0 else final
+            latched[j] = choice[0] >= 0
+            latched_at[j] = tick[0] / tr.rate if tick[0] >= 0 else None
         truth = tr.properties.astype(int)
         rows.append({"id": tr.id, "object": tr.object, "truth": truth.tolist(), "decision": decision.tolist(),
-                     "latched": (choice >= 0).tolist(), "latched_at": [t / tr.rate if t >= 0 else None for t in tick],
-                     "p_at": p[-1].tolist() if len(p) else None})
+                     "latched": latched.tolist(), "latched_at": latched_at, "weight_at_s": weight_at,
+                     "lift_s": (tr.lift - tr.contact) / tr.rate if tr.lift is not None else None,
+                     "p_at": p_all[n_at - 1].tolist() if len(p_all) else None})
     return summarize(rows, at)
 
 

@@ -233,3 +233,15 @@ def test_the_commands_train_and_measure(tmp_path, layout, capsys):
     printed = capsys.readouterr().out
     assert "heavy     accuracy" in printed and (tmp_path / "acc" / "accuracy.json").is_file()
     assert main(["label-accuracy", "--checkpoint", str(tmp_path / "missing.pt"), "--data", str(data)]) == 2
+
+
+def test_lift_off_is_the_first_tick_3_mm_above_the_start():
+    from types import SimpleNamespace
+
+    from learned_prior.label_data import lift_off
+
+    pose = np.tile([1.0, 0, 0, 0, 0.1, 0.0, 0.02], (50, 1))
+    pose[30:, 6] = 0.0235
+    assert lift_off(SimpleNamespace(object_pose=pose, attrs={})) == 30
+    assert lift_off(SimpleNamespace(object_pose=pose[:30], attrs={})) is None
+    assert lift_off(SimpleNamespace(object_pose=pose, attrs={"has_object_pose": False})) is None
