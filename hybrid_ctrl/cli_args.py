@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from hybrid_ctrl.parallel import BACKENDS, Backend
-from hybrid_ctrl.scenario import LABEL_SOURCES, Scenario, load_scenario, validate
+from hybrid_ctrl.scenario import LABEL_SOURCES, Scenario, apply_labels, load_scenario, use_catalog, validate
 from plant.config import ConfigError
 from plant.objects import load_catalog
 
@@ -95,16 +95,12 @@ def add_label_args(parser) -> None:
                              "most this long (0: never; default: the scenario's label_estimator.hold)")
 
 
-def apply_label_args(scenario: Scenario, args) -> None:
-    """``--labels``, ``--label-estimator``, ``--unsure`` and ``--hold`` onto ``scenario`` (those given)."""
-    if getattr(args, "hold", None) is not None:
-        scenario.label_estimator.hold = float(args.hold)
-    if getattr(args, "labels", None) is not None:
-        scenario.labels = args.labels
-    if getattr(args, "label_estimator", None) is not None:
-        scenario.label_estimator.checkpoint = str(args.label_estimator)
-    if getattr(args, "unsure", None) is not None:
-        scenario.label_estimator.unsure = unsure_names(args.unsure)
+def label_overrides(args) -> dict:
+    """``--labels``, ``--label-estimator``, ``--unsure`` and ``--hold`` as the keyword arguments
+    of :func:`hybrid_ctrl.scenario.apply_labels` (None where a flag is not given)."""
+    unsure = getattr(args, "unsure", None)
+    return {"labels": getattr(args, "labels", None), "checkpoint": getattr(args, "label_estimator", None),
+            "unsure": unsure_names(unsure) if unsure is not None else None, "hold": getattr(args, "hold", None)}
 
 
 def unsure_names(text: str) -> list:
@@ -171,11 +167,9 @@ def scenario_from_args(args, source: Optional[str] = None) -> Scenario:
     if getattr(args, "meshcat", False):
         scenario.meshcat = True
     if getattr(args, "catalog", None) is not None and getattr(args, "object", None) is None:
-        names = load_catalog(scenario.station.catalog).names()
-        if scenario.station.object not in names:  # a user catalog without the scenario's object
-            scenario.station.object = names[0]
+        use_catalog(scenario, scenario.station.catalog)  # a user catalog without the scenario's object
     _apply_policy_args(scenario, args, source)
-    apply_label_args(scenario, args)
+    apply_labels(scenario, **label_overrides(args))
     return validate(scenario, source)
 
 

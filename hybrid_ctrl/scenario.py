@@ -39,7 +39,7 @@ from plant.hardware_emulator import EmulatorConfig
 from plant.hardware_station import HardwareConfig
 from plant.object_pull import DIRECTIONS
 from plant.objects import SHAPES, ObjectSpec, labels_from_names, load_catalog
-from plant.skin_layout import available_layouts
+from plant.skin_layout import available_layouts, load_layout
 from plant.station import CONTACT_MODELS, StationConfig
 from safety_qp.config import SafetyConfig, validate_safety  # noqa: F401 (re-exported)
 from safety_qp.limits import load_limits
@@ -189,13 +189,10 @@ def _validate_label_source(scenario: Scenario, source: str) -> None:
 
     path = estimator_checkpoint(est)
     try:
-        ckpt = read_estimator(path)
+        ckpt = read_estimator(path, cached=True)  # the system built next gets the same dict
     except CheckpointError as error:
         raise ConfigError(source, "label_estimator.checkpoint", str(error)) from None
-    layout = scenario.station.skin_layout if scenario.station_type == "sim" else (
-        scenario.hardware.skin_layout or scenario.station.skin_layout)
-    from plant.skin_layout import load_layout
-
+    layout = station_layout_name(scenario)
     fingerprint = load_layout(layout).fingerprint
     if ckpt["layout"]["fingerprint"] != fingerprint:
         raise ConfigError(source, "label_estimator.checkpoint",
@@ -231,10 +228,42 @@ def _validate_scripted(scripted: ScriptedGraspConfig, source: str) -> None:
                               f"expected one of {', '.join(SHAPES)}, got {shape!r}")
 
 
+def station_layout_name(scenario: Scenario) -> str:
+    """The skin layout the scenario's station has: ``hardware.skin_layout`` (else the
+    station's) on the hardware station, ``station.skin_layout`` in simulation."""
+    if scenario.station_type == "hardware":
+        return scenario.hardware.skin_layout or scenario.station.skin_layout
+    return scenario.station.skin_layout
+
+
+def use_catalog(scenario: Scenario, catalog) -> Scenario:
+    """``scenario`` with ``station.catalog = catalog``; a catalog without the scenario's object
+    (a drawn one) puts its first object there, since validation needs one of its own and the
+    commands that run trials set the object per trial."""
+    scenario.station.catalog = str(catalog)
+    names = load_catalog(scenario.station.catalog).names()
+    if scenario.station.object not in names:
+        scenario.station.object = names[0]
+    return scenario
+
+
+def apply_labels(scenario: Scenario, labels: Optional[str] = None, checkpoint: Optional[str] = None,
+                 unsure: Optional[List[str]] = None, hold: Optional[float] = None) -> Scenario:
+    """``scenario`` with those of ``labels``, ``label_estimator.checkpoint``, ``.unsure`` and
+    ``.hold`` that are given (not None) replaced."""
+    if labels is not None:
+        scenario.labels = labels
+    if checkpoint is not None:
+        scenario.label_estimator.checkpoint = str(checkpoint)
+    if unsure is not None:
+        scenario.label_estimator.unsure = list(unsure)
+    if hold is not None:
+        scenario.label_estimator.hold = float(hold)
+    return scenario
+
+
 def _validate_policy(scenario: Scenario, source: str) -> None:
-    layout_name = (scenario.hardware.skin_layout or scenario.station.skin_layout
-                   if scenario.station_type == "hardware" else scenario.station.skin_layout)
-    validate_policy(scenario.policy, layout_name, source)
+    validate_policy(scenario.policy, station_layout_name(scenario), source)
 
 
 def _validate_hardware(scenario: Scenario, source: str) -> None:

@@ -47,6 +47,7 @@ from torch import nn
 
 from learned_prior.checkpoint import (
     CheckpointError,
+    _identity,
     _plain,
     check_compatible,
     layout_info,
@@ -199,12 +200,26 @@ def save_estimator(path, net: LabelEstimatorNet, layout, training: Optional[dict
     return write_checkpoint(path, ckpt)
 
 
-def read_estimator(path) -> dict:
+_KEPT: Dict[str, Tuple[tuple, dict]] = {}  # read_estimator(cached=True): {"last": (file identity, dict)}
+
+
+def read_estimator(path, cached: bool = False) -> dict:
     """The checkpoint dict, CRC-checked and loaded with ``weights_only=True``; CheckpointError
-    naming the file for a missing, corrupt or foreign file."""
+    naming the file for a missing, corrupt or foreign file. ``cached``: the dict last read with
+    ``cached=True`` comes back unread while the file is the same (as
+    :func:`learned_prior.checkpoint.read_checkpoint`'s), so a scenario's validation and the
+    system built next read the file once; do not change the dict."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such label-estimator checkpoint")
+    if cached:
+        identity = _identity(path, "cpu")
+        kept = _KEPT.get("last")
+        if kept is not None and kept[0] == identity:
+            return kept[1]
+        ckpt = read_estimator(path)
+        _KEPT["last"] = (identity, ckpt)
+        return ckpt
     ckpt = read_format(path, FORMAT, FORMAT_VERSION, ("config", "layout", "state_dict", "properties"),
                        "label-estimator checkpoint")
     if tuple(ckpt["properties"]) != PROPERTIES:
@@ -212,10 +227,11 @@ def read_estimator(path) -> dict:
     return ckpt
 
 
-def load_estimator(path, layout) -> Tuple[LabelEstimatorNet, dict]:
+def load_estimator(path, layout, cached: bool = False) -> Tuple[LabelEstimatorNet, dict]:
     """(network in eval mode, checkpoint dict) for ``layout``; CheckpointError for a checkpoint
-    of another skin layout (both fingerprints named) or weights that do not fit its config."""
-    ckpt = read_estimator(path)
+    of another skin layout (both fingerprints named) or weights that do not fit its config.
+    ``cached``: read through :func:`read_estimator`'s cache (the network copies the weights)."""
+    ckpt = read_estimator(path, cached)
     check_compatible(ckpt, path, layout)
     config = EstimatorConfig.from_dict(ckpt["config"], str(path))
     net = LabelEstimatorNet(config, layout)

@@ -71,7 +71,7 @@ class LabelEstimatorSystem(LeafSystem):
                              f"got control_period {control_period}")
         if not 0.5 < threshold <= 1.0:
             raise ValueError(f"threshold: expected a probability in (0.5, 1], got {threshold!r}")
-        self.net, self.checkpoint = load_estimator(checkpoint, layout)
+        self.net, self.checkpoint = load_estimator(checkpoint, layout, cached=True)
         self.cfg = self.net.config
         self.n = layout.num_taxels
         self.threshold, self.confirm = float(threshold), int(confirm_ticks)

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from hybrid_ctrl.cli_args import (add_backend_args, add_label_args, add_scenario_args, backend_from_args, integer,
-                                  output_file, unsure_names)
+                                  label_overrides, output_file)
 from hybrid_ctrl.demos.collect import DRAW_STRIDE, CollectConfig, collect
 from hybrid_ctrl.scenario import CONTROLLERS
 from learned_prior.demos import DemoFormatError, complete_ids, open_demos
@@ -58,8 +58,7 @@ def run(args) -> int:
                         controller=args.controller,
                         scenario=args.scenario, catalog=args.catalog, seed=args.seed, duration=args.duration,
                         max_attempts=args.max_attempts, keep_failed=args.keep_failed, progress=args.progress,
-                        labels=args.labels, label_estimator=args.label_estimator,
-                        unsure=unsure_names(args.unsure) if args.unsure is not None else None, hold=args.hold)
+                        label_overrides=label_overrides(args))
     try:
         result = collect(cfg)
     except DemoFormatError as error:

@@ -43,7 +43,7 @@ from hybrid_ctrl import __version__
 from hybrid_ctrl.controller import labels_ahead
 from hybrid_ctrl.episode import run_episode
 from hybrid_ctrl.parallel import Backend, as_completed
-from hybrid_ctrl.scenario import load_scenario, validate
+from hybrid_ctrl.scenario import apply_labels, load_scenario, use_catalog, validate
 from learned_prior.demos import (
     DemoFormatError,
     Header,
@@ -78,10 +78,8 @@ class CollectConfig:
     max_attempts: int = 3
     keep_failed: bool = False
     progress: bool = True
-    labels: Optional[str] = None  # replaces the scenario's labels (given, estimated, unknown)
-    label_estimator: Optional[str] = None  # replaces label_estimator.checkpoint
-    unsure: Optional[List[str]] = None  # replaces label_estimator.unsure
-    hold: Optional[float] = None  # replaces label_estimator.hold
+    # replaces what it names of the scenario's labels and label_estimator (hybrid_ctrl.scenario.apply_labels)
+    label_overrides: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -99,22 +97,12 @@ def base_scenario(cfg: CollectConfig):
     if cfg.controller:
         scenario.controller = cfg.controller
     if cfg.catalog:
-        scenario.station.catalog = str(cfg.catalog)
-        names = load_catalog(scenario.station.catalog).names()
-        if scenario.station.object not in names:  # slots set the object; validation needs one of the catalog's
-            scenario.station.object = names[0]
+        use_catalog(scenario, cfg.catalog)
     scenario.duration = float(cfg.duration)
     scenario.recording = False
     scenario.meshcat = False
     scenario.randomization.seed = int(cfg.seed)
-    if cfg.labels is not None:
-        scenario.labels = cfg.labels
-    if cfg.label_estimator is not None:
-        scenario.label_estimator.checkpoint = str(cfg.label_estimator)
-    if cfg.unsure is not None:
-        scenario.label_estimator.unsure = list(cfg.unsure)
-    if cfg.hold is not None:
-        scenario.label_estimator.hold = float(cfg.hold)
+    apply_labels(scenario, **cfg.label_overrides)
     return validate(scenario, str(cfg.scenario or "collect"))
 
 

@@ -20,10 +20,9 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
 from hybrid_ctrl.parallel import Backend
-from hybrid_ctrl.scenario import Scenario, load_scenario, validate
+from hybrid_ctrl.scenario import Scenario, load_scenario, use_catalog, validate
 from hybrid_ctrl.trials import finished_in_partial, run_trials, wilson_interval
 from plant.config import check_name
-from plant.objects import load_catalog
 from sims import scenario_path as sims_path
 from plant.jsonio import strict, write_json_atomic
 
@@ -116,10 +115,7 @@ def controller_scenario(name: str, catalog: Optional[str] = None) -> Scenario:
     if name == "policy":
         scenario.safety.enabled = False
     if catalog:
-        scenario.station.catalog = str(catalog)
-        names = load_catalog(scenario.station.catalog).names()
-        if scenario.station.object not in names:  # trials set the object; validation needs one of its own
-            scenario.station.object = names[0]
+        use_catalog(scenario, catalog)
     return validate(scenario, f"experiment controller {name}")
 
 

@@ -145,3 +145,14 @@ def test_the_filter_holds_while_the_estimate_is_unsure_at_most_hold_seconds(heav
     assert summary["safety_held_ticks"] == 30  # 0.3 s of 10 ms ticks from the first contact
     scenario.label_estimator.hold = 0.0
     assert run_episode(validate(scenario, "test"))["safety_held_ticks"] == 0
+
+
+def test_an_episode_reads_the_estimator_checkpoint_once(heavy_hard_estimator, monkeypatch):
+    import learned_prior.label_estimator as estimator_module
+
+    calls = []
+    read = estimator_module.read_format
+    monkeypatch.setattr(estimator_module, "read_format", lambda *a, **k: calls.append(a[0]) or read(*a, **k))
+    monkeypatch.setattr(estimator_module, "_KEPT", {})
+    run_episode(validate(_scenario(heavy_hard_estimator, duration=0.2), "test"))  # validation, then the system
+    assert len(calls) == 1
