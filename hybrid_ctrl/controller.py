@@ -185,6 +185,10 @@ def add_controller(builder: DiagramBuilder, station_diagram, scenario: Scenario,
         proposal = switch.GetOutputPort("command")
     if scenario.expert_labels:
         label_command = expert.GetOutputPort("label")
+        if scenario.controller != "expert" and scenario.takeover <= 0:  # it only labels: it watches for good
+            watching = builder.AddNamedSystem("expert_watching", ConstantVectorSource([0.0]))
+            builder.Connect(watching.get_output_port(), expert.GetInputPort("driving"))
+            builder.Connect(proposal, expert.GetInputPort("handover"))
     command, safety, visualizer = proposal, None, None
     if scenario.safety.enabled:
         safety = _add_safety(builder, station_diagram, scenario, layout, limits_object, proposal, labels,

@@ -32,8 +32,11 @@ they are, and every gripping tip moved up through the tip Jacobians
 to the palm a tick, at most ``carry_step``) until the gap is under ``carry_gap``; then ``hold``.
 
 **Taking over.** With its optional ``driving`` input connected (a takeover switch's
-``driver``), the expert watches until the input turns 1 and then takes its phase from the
-state, not from what it watched (its memory followed a hand that did not obey it): an object
+``driver``, or 0 for good when it only labels another controller's states), the expert watches
+until the input turns 1 and then takes its phase from the state, not from what it watched (its
+memory followed a hand that did not obey it). While it watches, a hand farther than
+``watch_gap`` from its command on any joint does the same, so the label of a learner's state
+is the answer of an expert that starts from that state, not of a memory that ran ahead: an object
 off the desk is held with the other controller's last command (its optional ``handover``
 input; the joints when unconnected), never loosened, and carried as above; otherwise any
 gripping finger on the object gives ``close`` with the touching fingers latched where they are,
@@ -110,7 +113,9 @@ class ExpertConfig:
     """Thresholds of :class:`StateExpert` (see the module docstring)."""
 
     max_lead: float = 0.08  # rad along a segment: the most the command leads the joints' progress
-    label_horizon: float = 0.0  # s, the label is the command this far ahead along the expert's own answer
+    # s, the label is the command this far ahead along the expert's own answer: the preprocessing's
+    # 10-step shift of a 17 s demonstration resampled to 330 steps (docs/policy.md)
+    label_horizon: float = 0.5
     touch_force: float = 0.3  # N, skin normal total on a finger that counts as touch
     stall_speed: float = 0.05  # rad/s, a finger slower than this ...
     stall_ticks: int = 15  # ... for this many ticks with its command at the lead bound or the end is blocked
@@ -132,6 +137,9 @@ class ExpertConfig:
     slip_drop: float = 0.002  # m below the highest it has been held: the object is slipping ...
     regrip_step: float = 0.25  # ... squeeze this share of the label's squeeze more
     regrips: int = 4  # at most this many times
+    # rad: watching (``driving`` 0) a hand farther than this from the expert's command on any joint,
+    # the expert takes its memory from the state, as when it takes over (0: its memory runs on)
+    watch_gap: float = 0.15
 
 
 def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
@@ -254,6 +262,9 @@ class StateExpert(LeafSystem):
         phase = int(m["phase"][0])
         driving = not self._driving.HasValue(context) or float(self._driving.Eval(context)[0]) > 0.5
         resume = driving and m["driving"][0] == 0 and m["replans"][0] > 0
+        # watching a hand that does not follow its memory (a learner's, in DAgger): start from the state
+        strayed = (not driving and m["replans"][0] > 0 and self._c.watch_gap > 0
+                   and float(np.max(np.abs(q - m["command"]))) > self._c.watch_gap)
         m["driving"][0] = float(driving)
         replan = (plan is None or (phase <= CLOSE and not m["latched"].any() and not lifted
                                    and self._moved(plan, pose)))
@@ -266,7 +277,7 @@ class StateExpert(LeafSystem):
         deltas = keyframe_deltas(plan)
         grip = list(plan.gripping)
         height = float(obj[6]) - self._spec.half_height
-        if resume:  # it starts to drive: the watched controller's hand is where it is, not where the memory is
+        if resume or strayed:  # the watched controller's hand is where it is, not where the memory is
             handover = np.asarray(self._handover.Eval(context)) if self._handover.HasValue(context) else q
             phase = self._resume(m, plan, q, touch, deltas, grip, handover, height > self._c.lifted_height)
         phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip, obj)

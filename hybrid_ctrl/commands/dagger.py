@@ -1,13 +1,15 @@
 """``hybrid-ctrl dagger``: train the policy for the filter it runs behind (DAgger rounds).
 
     hybrid-ctrl dagger --out runs/dagger [--rounds 3] [--per-class 4] [--seed 1] [--eval-seed 9000]
-                       [--epochs 8] [--model gcn-lite] [--workers 2] [--backend local|ray] [--ray-address HOST:PORT]
-                       [--scenario FILE] [--families FILE]
+                       [--eval-trials 3] [--beta 0.5] [--epochs 8] [--model gcn-lite] [--workers 2]
+                       [--backend local|ray] [--ray-address HOST:PORT] [--scenario FILE] [--families FILE]
 
-Round 0 trains on scripted demonstrations; each later round rolls the last policy out behind
-the safety filter, labels the visited states with the re-planning demonstrator's commands and
-retrains on everything (``hybrid_ctrl.demos.dagger``). The same command resumes a run. The
-last round's ``policy.pt`` is the checkpoint to use (``--checkpoint`` / ``policy.checkpoint``).
+Round 0 trains on the state-feedback expert's demonstrations (with DART noise); each later round
+rolls the last policy out behind the safety filter (the expert drives a fraction beta ** r of the
+episodes), labels the visited states with the expert's answer and retrains on everything
+(``hybrid_ctrl.demos.dagger``). The same command resumes a run. ``OUT/policy.pt`` is the round
+with the best success on the validation draw, the checkpoint to use (``--checkpoint`` /
+``policy.checkpoint``); measure it on other objects and seeds.
 """
 
 import sys
@@ -25,8 +27,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--catalog-objects", default="train",
                    help="built-in catalog objects joining every round: train (default), none or NAME,NAME")
     p.add_argument("--seed", type=integer(0, 2**31), default=1, help="round r draws with seed + r")
-    p.add_argument("--eval-seed", type=integer(0, 2**31), default=9000, help="the held-out evaluation draw")
+    p.add_argument("--eval-seed", type=integer(0, 2**31), default=9000,
+                   help="the validation draw, which chooses the kept round")
     p.add_argument("--eval-per-class", type=integer(1, 100), default=2)
+    p.add_argument("--eval-trials", type=integer(1, 100), default=3,
+                   help="pose draws per validation object (default 3: 48 episodes per round)")
+    p.add_argument("--beta", type=number(0.0, 1.0, low_open=False), default=0.0,
+                   help="round r's episodes are driven by the expert with probability beta ** r (default 0)")
     p.add_argument("--demo-noise", type=number(0.0, 0.5, low_open=False), default=0.02,
                    help="rad, DART noise of round 0's demonstrations")
     p.add_argument("--demo-trials", type=integer(1, 100), default=2, help="round 0: demonstrations per object")
@@ -52,7 +59,8 @@ def run(args) -> int:
     cfg = DaggerConfig(out=args.out, rounds=args.rounds, scenario=args.scenario, families=args.families,
                        per_class=args.per_class, catalog_objects="" if args.catalog_objects == "none"
                        else args.catalog_objects, seed=args.seed, eval_seed=args.eval_seed,
-                       eval_per_class=args.eval_per_class, demo_noise=args.demo_noise, duration=args.duration,
+                       eval_per_class=args.eval_per_class, eval_trials=args.eval_trials, beta=args.beta,
+                       demo_noise=args.demo_noise, duration=args.duration,
                        demo_trials=args.demo_trials, residual=args.residual, init_policy=args.init_policy,
                        extra_data=list(args.extra_data),
                        model=args.model, epochs=args.epochs, lr=args.lr, batch=args.batch, threads=args.threads,
@@ -64,9 +72,11 @@ def run(args) -> int:
               f"evaluated trials); run the same command again to resume", file=sys.stderr)
         return 130
     for row in summary["rounds"]:
-        print(f"round {row['round']}: success {row['success_rate']:.3f}, peak / limit mean "
+        low, high = row["success_interval"]
+        print(f"round {row['round']}{' (kept)' if row['kept'] else ''}: success {row['successes']}/{row['episodes']} "
+              f"{row['success_rate']:.3f} ({low:.3f}-{high:.3f}), peak / limit mean "
               f"{row['peak_ratio_mean']:.2f} median {row['peak_ratio_median']:.2f}, clamped "
               f"{100 * (row['clamped_fraction_mean'] or 0):.0f} % of ticks, {row['runs_with_long_excursions']} "
-              f"run(s) with a long excursion")
+              f"run(s) with a long excursion; " + ", ".join(f"{k} {v:.0f}" for k, v in row["seconds"].items()))
     print(f"wrote {Path(args.out) / 'dagger.json'}, {Path(args.out) / 'dagger.png'}; policy: {summary['policy']}")
     return 0

@@ -31,8 +31,12 @@ def fakes(monkeypatch):
     def run_trials(scenario, objects, trials, seed, workers, progress, desc, partial=None):
         calls["trials"].append((scenario, list(objects), seed))
         calls.setdefault("partials", []).append(partial)
-        return [{"object": o, "success": i % 2 == 0, "safety_max_force_ratio": 0.8 + 0.1 * i,
-                 "safety_clamped_fraction": 0.2, "safety_excursions": []} for i, o in enumerate(objects)]
+        calls.setdefault("eval_trials", []).append(trials)
+        # round 1's policy (rolled out as round 2's) grasps every other episode, the others every third
+        every = 2 if "round_1" in scenario.policy.checkpoint else 3
+        episodes = [o for o in objects for _ in range(trials)]
+        return [{"object": o, "success": i % every == 0, "safety_max_force_ratio": 0.8 + 0.1 * i,
+                 "safety_clamped_fraction": 0.2, "safety_excursions": []} for i, o in enumerate(episodes)]
 
     monkeypatch.setattr(dg, "collect", collect)
     monkeypatch.setattr(dg, "train", train)
@@ -62,9 +66,18 @@ def test_round_zero_demonstrates_and_later_rounds_roll_out_the_last_policy(tmp_p
     assert all(seed == 50 for _, _, seed in fakes["trials"])  # the one held-out draw
     assert all(not s.expert_labels for s, _, _ in fakes["trials"])
     assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
-    assert summary["rounds"][0]["success_rate"] == 0.5
+    assert fakes["eval_trials"] == [3, 3, 3]  # 8 classes x 1 x 3 = 24 episodes per round here
+    first = summary["rounds"][0]
+    assert (first["episodes"], first["successes"]) == (24, 8)
+    low, high = first["success_interval"]
+    assert low < 8 / 24 < high and high - low < 0.4  # the Wilson interval of 8/24
+    assert [r["success_rate"] for r in summary["rounds"]] == [8 / 24, 0.5, 8 / 24]
+    assert summary["kept_round"] == 1 and [r["kept"] for r in summary["rounds"]] == [False, True, False]
+    assert all(set(r["seconds"]) == {"collect_s", "train_s", "evaluate_s"} for r in summary["rounds"])
     run = tmp_path / "run"
-    assert json.loads((run / "dagger.json").read_text())["policy"].endswith("round_2/policy.pt")
+    written = json.loads((run / "dagger.json").read_text())
+    assert written["policy"] == str(run / "policy.pt") and written["kept_from"].endswith("round_1/policy.pt")
+    assert (run / "policy.pt").read_bytes() == (run / "round_1" / "policy.pt").read_bytes()
     assert (run / "dagger.png").read_bytes()[:4] == b"\x89PNG"
     drawn = dg.load_catalog(run / "round_1" / "objects.yaml").names()
     assert "sponge" in drawn and any(n.endswith("_s4") for n in drawn)  # built-in training objects + draws
@@ -143,3 +156,36 @@ def test_extra_demonstrations_join_every_rounds_training(tmp_path, fakes):
     assert [len(c.data) for c in fakes["train"]] == [2, 3]
     with pytest.raises(ConfigError, match="extra_data"):
         dg.dagger(_cfg(tmp_path, extra_data=[str(tmp_path / "none.h5")]))
+
+
+def test_beta_hands_a_decaying_share_of_each_rounds_episodes_to_the_expert(tmp_path, fakes):
+    cfg = _cfg(tmp_path, beta=0.5)
+    names = [f"object_{k}" for k in range(400)]
+    shares = [len(dg.expert_objects(cfg, r, names)) / len(names) for r in (0, 1, 2)]
+    assert shares[0] == 0.0  # round 0's demonstrations are the expert's already
+    assert abs(shares[1] - 0.5) < 0.08 and abs(shares[2] - 0.25) < 0.08
+    assert dg.expert_objects(cfg, 1, names) == dg.expert_objects(cfg, 1, names)  # a resume splits alike
+    assert dg.expert_objects(_cfg(tmp_path), 1, names) == []  # beta 0: plain DAgger
+    summary = dg.dagger(cfg)
+    rollouts = [(dg.Path(c.out).name, dg.load_scenario(c.scenario, check=False)) for c in fakes["collect"]]
+    for name, scenario in rollouts[1:]:
+        assert scenario.safety.enabled and scenario.expert_labels
+        assert scenario.controller == ("expert" if name == "expert.h5" else "policy")
+        if name == "expert.h5":
+            assert scenario.scripted.command_noise == 0.02
+    expert_runs = [c for c in fakes["collect"][1:] if dg.Path(c.out).name == "expert.h5"]
+    for c in expert_runs:
+        r = int(dg.Path(c.out).parent.name.split("_")[1])
+        names_r = dg.load_catalog(c.catalog).names()
+        assert c.objects.split(",") == dg.expert_objects(cfg, r, names_r)
+    assert [r["beta"] for r in summary["rounds"]] == [1.0, 0.5, 0.25]
+    pooled = [dg.Path(d) for d in fakes["train"][1].data]  # round 1 trains on both drivers' episodes
+    assert [(d.parent.name, d.name) for d in pooled] == [("round_0", "data.h5"), ("round_1", "expert.h5"),
+                                                         ("round_1", "data.h5")]
+
+
+def test_beta_and_the_evaluation_size_are_checked(tmp_path, fakes):
+    with pytest.raises(ConfigError, match="beta"):
+        dg.dagger(_cfg(tmp_path, beta=1.5))
+    with pytest.raises(ConfigError, match="eval_trials"):
+        dg.dagger(_cfg(tmp_path, eval_trials=0))

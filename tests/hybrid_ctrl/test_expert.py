@@ -45,13 +45,14 @@ def _tactile(**finger_forces):
 class Rig:
     """The expert fed by constant sources that a test sets."""
 
-    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None, handover=None):
+    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None, handover=None, config=None):
         builder = DiagramBuilder()
         self.speed = speed  # rad/s the joints report (above the stall speed: a hand still travelling)
         self.obj = builder.AddSystem(ConstantVectorSource(object_state))
         self.hand = builder.AddSystem(ConstantVectorSource(np.concatenate([q, np.full(16, speed)])))
         self.skin = builder.AddSystem(ConstantVectorSource(_tactile() if tactile is None else tactile))
-        self.expert = builder.AddSystem(StateExpert(spec, HAND_HEIGHT, ScriptedGraspConfig(), PERIOD, LAYOUT.fingers))
+        self.expert = builder.AddSystem(StateExpert(spec, HAND_HEIGHT, ScriptedGraspConfig(), PERIOD, LAYOUT.fingers,
+                                                    config))
         for source, name in ((self.obj, "object.state"), (self.hand, "hand.state"), (self.skin, "hand.tactile")):
             builder.Connect(source.get_output_port(), self.expert.GetInputPort(name))
         if driving is not None:  # whether the expert drives (a takeover switch's ``driver``)
@@ -95,6 +96,62 @@ def test_the_phase_follows_events_not_the_clock():
     rig.set(rig.skin, _tactile(index=2.0))
     rig.simulator.AdvanceTo(3.05)
     assert rig.phase() == "close"
+
+
+def _follow(rig, seconds):
+    """A hand that follows the expert's command exactly: (labels, commands, phases) per tick."""
+    labels, commands, phases = [], [], []
+    for k in range(1, int(round(seconds / PERIOD)) + 1):
+        rig.simulator.AdvanceTo(k * PERIOD)
+        labels.append(rig.out("label").copy())
+        commands.append(rig.out("joint_targets").copy())
+        phases.append(rig.phase())
+        rig.set_q(commands[-1])
+    return np.array(labels), np.array(commands), phases
+
+
+def test_the_label_is_the_command_the_horizon_ahead_along_the_experts_own_answer():
+    """With ``label_horizon`` H the label of a state is the command the expert gives H seconds
+    later to a hand that follows it (its own answer, not the hand's trajectory); with H = 0 it
+    is the command itself."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    state = _state(0.1, 0.0, 0.0, spec.half_height)
+    labels, commands, _ = _follow(Rig(spec, state, plan.q_open, speed=0.2, config=ExpertConfig(label_horizon=0.0)), 0.5)
+    assert np.allclose(labels, commands)
+    horizon = 0.3
+    labels, commands, phases = _follow(Rig(spec, state, plan.q_open, speed=0.2,
+                                           config=ExpertConfig(label_horizon=horizon)), 1.5)
+    ahead = int(round(horizon / PERIOD))
+    same = [k for k in range(len(phases) - ahead) if phases[k] == phases[k + ahead]]
+    assert len(same) > 50
+    lead = np.abs(labels[same] - commands[same]).max(axis=1)
+    assert lead.max() > 0.05  # the label does lead the command
+    error = np.abs(labels[same] - commands[[k + ahead for k in same]]).max(axis=1)
+    assert error.max() < 0.01, error.max()
+
+
+def test_watching_a_hand_that_strays_from_its_memory_the_expert_starts_from_the_state():
+    """Watching (``driving`` 0) a hand that is back at the open posture while the expert's
+    memory has moved on to the pre-pinch, the expert takes its phase from the state (the
+    approach, as a takeover would) and commands from where the hand is; with ``watch_gap`` 0
+    its memory runs on and its command points at a grasp the hand is nowhere near."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
+    state = _state(0.1, 0.0, 0.0, spec.half_height)
+    seen = {}
+    for gap in (0.15, 0.0):
+        rig = Rig(spec, state, plan.q_open, speed=0.2, driving=0.0, handover=plan.q_open,
+                  config=ExpertConfig(watch_gap=gap))
+        _follow(rig, 1.0)  # the memory advances with a hand that follows ...
+        seen[gap] = {"before": rig.phase(), "moved": np.abs(rig.out("joint_targets") - plan.q_open).max()}
+        rig.set_q(plan.q_open)  # ... then the hand is back at the open posture
+        rig.simulator.AdvanceTo(1.02)
+        seen[gap].update(after=rig.phase(), gap=np.abs(rig.out("joint_targets") - plan.q_open).max())
+    assert seen[0.15]["before"] == "pre" and seen[0.15]["moved"] > 0.3  # the memory was well past the open posture
+    assert seen[0.15]["after"] == "hover"  # the nearest approach phase to the open posture, from the state
+    assert seen[0.15]["gap"] < 0.1  # commanded from where the hand is
+    assert seen[0.0]["after"] == "pre" and seen[0.0]["gap"] > 0.3  # the rule off: the memory runs on
 
 
 def test_an_approach_stopped_short_of_its_target_moves_on():
@@ -161,16 +218,18 @@ def test_the_same_state_and_memory_give_one_label_at_any_time():
 
 def test_a_state_held_still_gets_one_label_whenever_it_is_reached():
     """A hand that stays at the same posture (its joints reporting motion, so not blocked) gets
-    the same label at 1 s and at 3 s: the command leads the joints by at most max_lead, so it
-    settles instead of running on with the clock."""
+    the same label (and command) at 1 s and at 3 s: the command leads the joints by at most
+    max_lead, so it settles instead of running on with the clock, and the label is that
+    command's ``label_horizon`` look-ahead."""
     spec = load_catalog().get("potato_chip_cylinder")
     plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig())
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(1.0)
-    first = rig.out("label").copy()
+    first, command = rig.out("label").copy(), rig.out("joint_targets").copy()
     rig.simulator.AdvanceTo(3.0)
     np.testing.assert_array_equal(rig.out("label"), first)
-    step = np.linalg.norm(first - plan.q_open)
+    np.testing.assert_array_equal(rig.out("joint_targets"), command)
+    step = np.linalg.norm(command - plan.q_open)
     assert 0.0 < step <= ExpertConfig().max_lead + 1e-9
 
 
@@ -300,6 +359,9 @@ def _replay_with_shadow_expert(scenario, commands, q0):
     replay = builder.AddSystem(Replay(commands, scenario.control_period))
     builder.Connect(replay.get_output_port(), station_system.GetInputPort(ports.HAND_POSITION_COMMAND))
     expert = _add_expert(builder, station_system, scenario, station.object_spec, station.layout)
+    watching = builder.AddSystem(ConstantVectorSource([0.0]))  # it only labels, as in a DAgger rollout
+    builder.Connect(watching.get_output_port(), expert.GetInputPort("driving"))
+    builder.Connect(replay.get_output_port(), expert.GetInputPort("handover"))
     sink = builder.AddSystem(VectorLogSink(16, scenario.control_period))
     builder.Connect(expert.GetOutputPort("label"), sink.get_input_port())
     diagram = builder.Build()
@@ -317,8 +379,9 @@ def _replay_with_shadow_expert(scenario, commands, q0):
 @pytest.mark.slow
 def test_a_demonstration_label_and_a_dagger_label_of_the_same_state_agree():
     """The expert drives (a demonstration: its labels recorded); the same commands replayed
-    open loop with the expert in the shadow (a DAgger rollout) reach the same states, and the
-    expert's labels there agree with the demonstration's within 0.005 rad."""
+    open loop with the expert watching (``driving`` 0, as in a DAgger rollout) reach the same
+    states, and the expert's labels there agree with the demonstration's within 0.005 rad: on
+    its own path the hand never strays ``watch_gap`` from its command."""
     scenario = load_scenario("sims/scripted.yaml")
     scenario.controller, scenario.recording, scenario.duration = "expert", False, 4.0
     scenario.randomization.seed = 3
@@ -367,3 +430,24 @@ def test_an_expert_told_to_take_over_from_itself_is_refused(tmp_path):
 
 def test_phase_indices_are_ordered():
     assert (HOVER, CLOSE, LIFT) == (PHASES.index("hover"), PHASES.index("close"), PHASES.index("lift"))
+
+
+def test_an_expert_that_only_labels_watches_the_driver_it_labels():
+    """With ``expert_labels`` and the policy driving (a DAgger rollout) the expert's ``driving``
+    input is held at 0 and its ``handover`` is the policy's command, so it knows that it watches
+    and whose hand it watches; driving itself, those inputs stay unconnected (it drives)."""
+    from hybrid_ctrl.diagram import build_diagram
+
+    scenario = load_scenario("sims/default.yaml")
+    scenario.expert_labels, scenario.recording = True, False
+    built = build_diagram(scenario)
+    expert = built.controller.expert
+    context = expert.GetMyContextFromRoot(built.diagram.CreateDefaultContext())
+    assert expert.GetInputPort("driving").HasValue(context)
+    assert expert.GetInputPort("driving").Eval(context)[0] == 0.0
+    assert expert.GetInputPort("handover").HasValue(context)
+    scenario = load_scenario("sims/expert.yaml")
+    scenario.recording = False
+    built = build_diagram(scenario)
+    context = built.controller.expert.GetMyContextFromRoot(built.diagram.CreateDefaultContext())
+    assert not built.controller.expert.GetInputPort("driving").HasValue(context)
