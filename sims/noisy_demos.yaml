@@ -1,7 +1,7 @@
 # Demonstrations with noise injection (DART): the default scenario, with a Gauss-Markov
 # disturbance of 0.02 rad std and 0.3 s correlation added to the demonstrator's command on its way
 # to the hand; the recorded q_commanded is the undisturbed command (README, "Noise injection").
-#   hybrid-ctrl collect --objects train --trials 10 --scenario sims/noisy_demos.yaml --out noisy.h5 --workers 2
+#   hybrid-ctrl collect --objects train --trials 10 --scenario sims/noisy_demos.yaml --controller scripted --out noisy.h5 --workers 2
 station:
   skin_layout: paper-384
   object: potato_chip_cylinder

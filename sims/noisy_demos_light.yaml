@@ -1,6 +1,6 @@
 # As sims/noisy_demos.yaml with half the disturbance (0.01 rad) and pose seed 1: more trials of the
 # objects whose grip the larger disturbance breaks (the plastic tube).
-#   hybrid-ctrl collect --objects train --trials 10 --scenario sims/noisy_demos_light.yaml --seed 1 --out noisy_light.h5 --workers 2
+#   hybrid-ctrl collect --objects train --trials 10 --scenario sims/noisy_demos_light.yaml --seed 1 --controller scripted --out noisy_light.h5 --workers 2
 station:
   skin_layout: paper-384
   object: potato_chip_cylinder
