@@ -155,21 +155,31 @@ def round_scenario(cfg: DaggerConfig, r: int, catalog: Path, expert: bool = Fals
     return validate(scenario, f"dagger round {r}")
 
 
+def expert_share(cfg: DaggerConfig, r: int) -> float:
+    """beta_r, the probability that the expert drives a round-``r`` episode: 1 for round 0's
+    demonstrations (0 when round 0 is a given policy), ``beta ** r`` after."""
+    if r == 0:
+        return 0.0 if cfg.init_policy else 1.0
+    return cfg.beta ** r
+
+
 def expert_objects(cfg: DaggerConfig, r: int, names: List[str]) -> List[str]:
-    """The objects whose round-``r`` episode the expert drives: each with probability
-    ``beta ** r`` (none in round 0's demonstrations, which are all the expert's), drawn from
-    ``seed + r`` so that a resumed round makes the same split."""
+    """The objects whose round-``r`` rollout the expert drives, each with probability
+    :func:`expert_share` (none in round 0, whose demonstrations are the expert's already),
+    drawn from ``seed + r`` so that a resumed round makes the same split."""
     if r == 0 or cfg.beta <= 0.0:
         return []
     rng = random.Random(f"dagger-beta-{cfg.seed + r}")
-    return [name for name in names if rng.random() < cfg.beta ** r]
+    return [name for name in names if rng.random() < expert_share(cfg, r)]
 
 
-def _collect_round(cfg: DaggerConfig, r: int) -> Optional[Path]:
+def _collect_round(cfg: DaggerConfig, r: int) -> None:
+    """Round ``r``'s episodes: ``data.h5`` (the round's driver) and ``expert.h5`` (the
+    episodes :func:`expert_objects` gives the expert)."""
     here = round_dir(cfg, r)
     here.mkdir(parents=True, exist_ok=True)
     if r == 0 and cfg.init_policy:
-        return None  # round 0's policy is given: nothing to demonstrate
+        return  # round 0's policy is given: nothing to demonstrate
     drawn = draw_catalog(cfg.per_class, cfg.seed + r, load_families(cfg.families))
     catalog = _write_catalog(here / "objects.yaml", _catalog_with(cfg, drawn),
                              f"DAgger round {r}: {cfg.catalog_objects or 'no'} built-in objects and "
@@ -198,7 +208,6 @@ def _collect_round(cfg: DaggerConfig, r: int) -> Optional[Path]:
             f"(--demo-trials), a longer --duration (episodes of {cfg.duration:g} s), less --demo-noise "
             f"({cfg.demo_noise:g} rad), other objects (--catalog-objects, --families), or start from a "
             f"trained policy (--init-policy) or demonstration files (--extra-data)")
-    return here
 
 
 def _train_round(cfg: DaggerConfig, r: int) -> Path:
@@ -261,12 +270,12 @@ def plot_rounds(rounds: List[dict], path: Path) -> Path:
     x = [row["round"] for row in rounds]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     rate = [row["success_rate"] for row in rounds]
-    low = [rate[i] - row.get("success_interval", [rate[i]] * 2)[0] for i, row in enumerate(rounds)]
-    high = [row.get("success_interval", [rate[i]] * 2)[1] - rate[i] for i, row in enumerate(rounds)]
+    low = [row["success_rate"] - row["success_interval"][0] for row in rounds]
+    high = [row["success_interval"][1] - row["success_rate"] for row in rounds]
     axes[0].errorbar(x, rate, yerr=[low, high], fmt="o-", capsize=4, label="success, 95 % Wilson interval")
-    kept = [row["round"] for row in rounds if row.get("kept")]
-    if kept:
-        axes[0].plot(kept, [rate[x.index(k)] for k in kept], "*", ms=14, color="C3", label="kept")
+    kept = [row for row in rounds if row["kept"]]
+    axes[0].plot([row["round"] for row in kept], [row["success_rate"] for row in kept], "*", ms=14, color="C3",
+                 label="kept")
     axes[0].set(xlabel="DAgger round", ylabel="success (validation draw)", ylim=(0, 1.05))
     axes[0].legend(fontsize=8, loc="lower right")
     axes[1].plot(x, [row["peak_ratio_mean"] for row in rounds], "o-", label="mean")
@@ -316,7 +325,7 @@ def dagger(cfg: DaggerConfig) -> dict:
         _timed(cfg, r, "train_s", lambda: _train_round(cfg, r))
         report = _timed(cfg, r, "evaluate_s", lambda: _evaluate_round(cfg, r, eval_catalog))
         row = {k: v for k, v in report.items() if k != "results"}
-        row["beta"] = cfg.beta ** r if r > 0 else 1.0 if not cfg.init_policy else 0.0
+        row["beta"] = expert_share(cfg, r)
         row["seconds"] = json.loads((round_dir(cfg, r) / "times.json").read_text())
         rounds.append(row)
         kept = kept_round(rounds)
