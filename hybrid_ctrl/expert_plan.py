@@ -11,7 +11,9 @@ and one more inverse-kinematics solve, the pinch with every tip sphere *on* the 
 so a finger that meets the surface at joints ``q_touch`` (wherever that is) is commanded
 ``q_touch + squeeze_offset``: the label's squeeze measured from where contact happened, not
 from where the plan thought the surface was. Where the object stands where it was planned for,
-``q_touch ~ q_pinch(0)`` and the command is the demonstrator's pinch.
+``q_touch ~ q_pinch(0)`` and the command is the demonstrator's pinch. The expert passes its own
+planning configuration (:func:`hybrid_ctrl.expert.planning_config`: the demonstrator's, with the
+thumb-axis cost of :func:`hybrid_ctrl.scripted.thumb_axis_cost` on).
 """
 
 from dataclasses import dataclass
@@ -20,7 +22,7 @@ from typing import Tuple
 import numpy as np
 
 from hybrid_ctrl.scripted import (FINGER_TIPS, PALM_PAD_DEPTH, ScriptedGraspConfig, _kinematic_hand, grip_plan,
-                                  pinch_targets, scripted_keyframes, solve_tip_ik)
+                                  pinch_targets, scripted_keyframes, solve_tip_ik, thumb_axis_cost)
 from plant.allegro_figures import NUM_JOINTS
 from plant.objects import ObjectSpec
 
@@ -73,7 +75,8 @@ def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: f
     surface_targets = pinch_targets(spec, p_WO, np.radians(yaw_deg), grip, 0.0,
                                     box_pinch_height=config.box_pinch_height, face_margin=config.face_margin,
                                     box_thumb_height=config.box_thumb_height, thumb_on_normal=config.thumb_on_normal)
-    q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch)
+    q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch,
+                                         thumb_axis=thumb_axis_cost(spec, config))
     tips = {tip: f for f, tip in enumerate(FINGER_TIPS.values())}
     gripping = tuple(sorted({tips[name] for name in grip.finger_y} | {THUMB}))
     for f in range(NUM_JOINTS // 4):  # fingers outside the grip keep the pinch's (open) joints

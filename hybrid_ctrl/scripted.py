@@ -16,7 +16,11 @@ was out of the index's reach, and a box pinched above its centre hangs below the
 each ``face_margin`` inside the ends of its face (on the corner a tip slid off and the box
 rolled). Two more are available, off by default because they measured worse over the training
 boxes: the thumb at its own height (``box_thumb_height``) and opposite the fingers along the
-face normal instead of world x (``thumb_on_normal``). The thumb starts tucked high under the
+face normal instead of world x (``thumb_on_normal``). A third, off here and on in the
+state-feedback expert's plans (:func:`hybrid_ctrl.expert.planning_config`), is an IK cost that
+points the thumb's distal link along world +x tilted 20 degrees down on boxes and cylinders
+(``thumb_axis_weight``, :func:`thumb_axis_cost`): left free, on wide objects the link pointed
+across the hand and its unskinned box edge met the wall before the tip. The thumb starts tucked high under the
 palm (``open_thumb``) and comes down through a waypoint ``thumb_raise`` above its pre-pinch
 point: from the old low open posture it swept across the desk into the near end of a long
 yawed box.
@@ -80,6 +84,11 @@ class ScriptedGraspConfig:
     thumb_on_normal: bool = False  # on a yawed box the thumb opposes the fingers along the face normal
     face_margin: float = 0.012  # m, on boxes each tip stays this far inside the ends of the face it presses
     open_thumb: List[float] = field(default_factory=lambda: list(OPEN_THUMB))  # rad, thumb joints 12-15 when open
+    # IK cost c (1 - cos angle) pointing the thumb's distal link along world +x tilted thumb_axis_down_deg
+    # down, on these shapes (0 weight: none; the state-feedback expert sets its own, ExpertConfig)
+    thumb_axis_weight: float = 0.0
+    thumb_axis_down_deg: float = 20.0
+    thumb_axis_shapes: List[str] = field(default_factory=lambda: ["box", "cylinder"])
     t_open: float = 0.5  # s, keyframe times
     t_hover: float = 1.2
     t_pre: float = 1.8
@@ -99,6 +108,7 @@ class GripPlan:
 
 FINGER_TIPS = {"index": "link_3_tip", "middle": "link_7_tip", "ring": "link_11_tip"}
 THUMB_TIP = "link_15_tip"
+THUMB_DISTAL = "link_15"  # the thumb's distal link, its tip sphere at the end of its z axis
 
 
 def grip_plan(spec: ObjectSpec, c: ScriptedGraspConfig) -> GripPlan:
@@ -244,16 +254,30 @@ def pinch_targets(spec: ObjectSpec, p_WO: np.ndarray, yaw: float, plan: GripPlan
     return targets
 
 
+def thumb_axis_direction(down_deg: float) -> np.ndarray:
+    """World +x (from the thumb toward the fingers) tilted ``down_deg`` toward -z."""
+    down = np.radians(down_deg)
+    return np.array([np.cos(down), 0.0, -np.sin(down)])
+
+
 def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.ndarray,
-                 tolerance: float = 0.002) -> Tuple[np.ndarray, bool]:
+                 tolerance: float = 0.002, thumb_axis: Tuple[float, np.ndarray] | None = None) -> Tuple[np.ndarray, bool]:
     """Joint angles placing the named tip frames at ``targets`` (within ``tolerance``; a target
-    given as a ``(lower, upper)`` pair of corners is a box instead)."""
+    given as a ``(lower, upper)`` pair of corners is a box instead), nearest ``q_seed``.
+
+    ``thumb_axis`` = (c, d) with c > 0 and the thumb's tip among the targets adds the cost
+    c (1 - cos theta), theta the angle between the thumb's distal link (``link_15``'s z axis, base
+    to tip) and the world direction ``d`` (:func:`thumb_axis_cost`): the tip then leads the link
+    into the surface."""
 
     ik = InverseKinematics(plant)
     q = ik.q()
     for name, p in targets.items():
         lo, hi = (p[0], p[1]) if isinstance(p, tuple) else (p - tolerance, p + tolerance)
         ik.AddPositionConstraint(plant.GetFrameByName(name), np.zeros(3), plant.world_frame(), lo, hi)
+    if thumb_axis is not None and thumb_axis[0] > 0 and THUMB_TIP in targets:
+        ik.AddAngleBetweenVectorsCost(plant.GetFrameByName(THUMB_DISTAL), np.array([0.0, 0.0, 1.0]),
+                                      plant.world_frame(), np.asarray(thumb_axis[1], float), thumb_axis[0])
     seed = np.zeros(plant.num_positions())
     seed[indexing.q_index] = q_seed
     ik.prog().AddQuadraticErrorCost(np.eye(len(seed)) * 0.1, seed, q)
@@ -261,6 +285,17 @@ def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.nda
     result = Solve(ik.prog())
     solution = result.GetSolution(q)[indexing.q_index]
     return np.clip(solution, indexing.lower, indexing.upper), bool(result.is_success())
+
+
+def thumb_axis_cost(spec: ObjectSpec, c: ScriptedGraspConfig):
+    """The ``thumb_axis`` argument of :func:`solve_tip_ik` for ``spec`` (None: no cost).
+
+    On vertical walls (boxes, cylinders) a distal link pointing across the hand meets the wall
+    with the unskinned edge of its box before the tip sphere, and then holds (or pushes) the
+    object where the skin cannot feel it."""
+    if c.thumb_axis_weight <= 0 or spec.shape not in c.thumb_axis_shapes:
+        return None
+    return c.thumb_axis_weight, thumb_axis_direction(c.thumb_axis_down_deg)
 
 
 def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, yaw_deg: float = 0.0,
@@ -277,8 +312,9 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
         return pinch_targets(*args, box_pinch_height=c.box_pinch_height, face_margin=c.face_margin,
                              box_thumb_height=c.box_thumb_height, thumb_on_normal=c.thumb_on_normal, **kwargs)
 
-    q_pinch, s1 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze), q_open)
-    q_pre, s2 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach), q_pinch)
+    axis = thumb_axis_cost(spec, c)
+    q_pinch, s1 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze), q_open, thumb_axis=axis)
+    q_pre, s2 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach), q_pinch, thumb_axis=axis)
     q_hover = q_pre.copy()
     if c.thumb_back > 0 or c.thumb_raise > 0:  # the thumb swings in behind its pre-pinch point
         waypoint = targets(spec, p_WO, yaw, plan, -c.approach)
@@ -287,14 +323,15 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
                                pre + [0.0, 0.005, c.thumb_raise])
         seed = q_pre.copy()
         seed[12:16] = c.open_thumb  # from the tucked side: the IK's local minimum is the right one
-        q_hover, _ = solve_tip_ik(plant, indexing, waypoint, seed, tolerance=0.005)
+        q_hover, _ = solve_tip_ik(plant, indexing, waypoint, seed, tolerance=0.005, thumb_axis=axis)
     elif c.hover > 0:
         q_hover, _ = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach, hover=c.hover),
-                                  q_pre, tolerance=0.01)
+                                  q_pre, tolerance=0.01, thumb_axis=axis)
     q_lift, s3 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze, lift,
-                                                       c.thumb_support_deg), q_pinch)
+                                                       c.thumb_support_deg), q_pinch, thumb_axis=axis)
     q_power, s4 = solve_tip_ik(plant, indexing, targets(
-        spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull, c.thumb_support_deg), q_lift)
+        spec, p_WO, yaw, plan, plan.squeeze, lift + c.palm_clearance + c.power_pull, c.thumb_support_deg), q_lift,
+        thumb_axis=axis)
     used = {int(name.split("_")[1]) // 4 for name in plan.finger_y}
     for q in (q_hover, q_pre, q_pinch, q_lift, q_power):  # fingers without a target stay open
         for f in range(3):

@@ -72,3 +72,50 @@ def test_boxes_end_wrapped_and_round_shapes_keep_the_pinch(purse):
     off = ScriptedGraspConfig(power_wrap_shapes=[])
     _, plain, _ = scripted_keyframes(purse, np.array([0.09, 0.005, purse.half_height]), 0.13, 18.0, off)
     assert not np.allclose(plain[-1][0:4], final[0:4])
+
+
+def _distal_axis_and_tip(q, hand_height=0.13):
+    """World z axis of the thumb's distal link and its tip position at joints ``q``."""
+    from hybrid_ctrl.scripted import THUMB_DISTAL, _kinematic_hand
+
+    plant, _, indexing = _kinematic_hand(hand_height)
+    context = plant.CreateDefaultContext()
+    full = np.zeros(plant.num_positions())
+    full[indexing.q_index] = q
+    plant.SetPositions(context, full)
+    axis = plant.GetFrameByName(THUMB_DISTAL).CalcPoseInWorld(context).rotation().matrix()[:, 2]
+    return axis, plant.GetFrameByName(THUMB_TIP).CalcPoseInWorld(context).translation()
+
+
+def test_the_thumb_axis_cost_points_the_distal_link_into_the_wall_and_keeps_the_tips(purse):
+    """On a wide yawed box the cost turns the thumb's distal link toward world +x (tilted down)
+    while every tip still meets its pinch target within the IK's box."""
+    from hybrid_ctrl.scripted import scripted_keyframes, thumb_axis_direction
+
+    centre = np.array([0.092, 0.004, purse.half_height])
+    plain = ScriptedGraspConfig()
+    aimed = ScriptedGraspConfig(thumb_axis_weight=1.0)
+    _, k0, _ = scripted_keyframes(purse, centre, 0.13, -25.0, plain)
+    _, k1, _ = scripted_keyframes(purse, centre, 0.13, -25.0, aimed)
+    direction = thumb_axis_direction(aimed.thumb_axis_down_deg)
+    plan = grip_plan(purse, aimed)
+    target = pinch_targets(purse, centre, np.radians(-25.0), plan, plan.squeeze, box_pinch_height=aimed.box_pinch_height,
+                           face_margin=aimed.face_margin, box_thumb_height=aimed.box_thumb_height)[THUMB_TIP]
+    angles = []
+    for knots in (k0, k1):
+        axis, tip = _distal_axis_and_tip(knots[4])  # the pinch
+        angles.append(np.degrees(np.arccos(np.clip(axis @ direction, -1.0, 1.0))))
+        assert np.all(np.abs(tip - target) <= 0.002 + 1e-4)
+    assert angles[1] < angles[0] - 5.0, angles
+
+
+def test_the_thumb_axis_cost_is_off_for_the_clock_demonstrator_and_on_round_shapes(purse):
+    from hybrid_ctrl.expert import ExpertConfig, planning_config
+    from hybrid_ctrl.scripted import thumb_axis_cost
+
+    mango = load_catalog().get("mango_replica")  # an ellipsoid
+    assert thumb_axis_cost(purse, ScriptedGraspConfig()) is None  # the clock's keyframes are unchanged
+    assert thumb_axis_cost(mango, ScriptedGraspConfig(thumb_axis_weight=1.0)) is None
+    weight, direction = thumb_axis_cost(purse, planning_config(ScriptedGraspConfig(), ExpertConfig()))
+    assert weight == ExpertConfig().thumb_axis_weight > 0 and np.linalg.norm(direction) == pytest.approx(1.0)
+    assert thumb_axis_cost(purse, planning_config(ScriptedGraspConfig(), ExpertConfig(thumb_axis_weight=0.0))) is None
