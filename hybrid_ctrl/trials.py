@@ -66,13 +66,19 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(path.name + ".partial.jsonl")
 
 
+# Bumped by a change that alters what a trial of an unchanged scenario does (a new default with
+# another behaviour, e.g. ExpertConfig.thumb_axis_weight): finished trials of older code are run again.
+TRIAL_BEHAVIOUR_VERSION = 1
+
+
 def task_key(task) -> str:
     """A trial's identity: its scenario's fields that differ from the defaults (as YAML; seed and
-    object included) and its index. A field a later version adds, left at its default, keeps
-    the key, so finished trials stay valid across such versions; any changed value is a new key."""
+    object included), its index and :data:`TRIAL_BEHAVIOUR_VERSION`. A field a later version adds,
+    left at a default that keeps the old behaviour, keeps the key, so finished trials stay valid
+    across such versions; any changed value is a new key."""
     scenario, trial = task
     text = yaml_dump_typed(scenario, defaults=Scenario())
-    return hashlib.sha256(repr((text, trial)).encode()).hexdigest()[:32]
+    return hashlib.sha256(repr((text, trial, TRIAL_BEHAVIOUR_VERSION)).encode()).hexdigest()[:32]
 
 
 def _read_partial(path: Path) -> dict:

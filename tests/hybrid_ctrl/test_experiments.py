@@ -130,6 +130,14 @@ def test_a_trials_key_holds_only_what_differs_from_the_defaults():
     assert task_key((nested, 0)) != task_key((plain, 0))
 
 
+def test_a_new_trial_behaviour_version_runs_finished_trials_again(monkeypatch):
+    from hybrid_ctrl import trials
+    from hybrid_ctrl.scenario import Scenario
+    before = trials.task_key((Scenario(), 0))
+    monkeypatch.setattr(trials, "TRIAL_BEHAVIOUR_VERSION", trials.TRIAL_BEHAVIOUR_VERSION + 1)
+    assert trials.task_key((Scenario(), 0)) != before
+
+
 def test_a_table_of_batch_seeds_is_summarised_in_the_report():
     assert report._seed_text("batches", {"a": 2401, "b": 2310, "c": 2555}) == \
         "batches: 3 batches, seeds 2310-2555 (each in report.json)"
