@@ -79,7 +79,6 @@ label of the same state are the same number, and the preprocessing shifts neithe
 (``target_ahead``).
 """
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
@@ -141,15 +140,9 @@ class ExpertConfig:
     # rad: watching (``driving`` 0) a hand farther than this from the expert's command on any joint,
     # the expert takes its memory from the state, as when it takes over (0: its memory runs on)
     watch_gap: float = 0.15
-    # the expert's plans point the thumb's distal link into the wall it presses (ScriptedGraspConfig's
-    # thumb_axis_*, which the clock demonstrator leaves at 0): the cost's weight (0: none)
+    # the weight of the IK cost pointing the thumb's distal link into the wall it presses in the
+    # expert's plans (hybrid_ctrl.scripted.thumb_axis_cost; the clock demonstrator plans without; 0: none)
     thumb_axis_weight: float = 1.0
-
-
-def planning_config(scripted: ScriptedGraspConfig, config: ExpertConfig) -> ScriptedGraspConfig:
-    """The demonstrator's grasp configuration as the expert plans with it: its own
-    ``thumb_axis_weight`` (:func:`hybrid_ctrl.scripted.thumb_axis_cost`)."""
-    return dataclasses.replace(scripted, thumb_axis_weight=config.thumb_axis_weight)
 
 
 def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
@@ -209,9 +202,8 @@ class StateExpert(LeafSystem):
     def __init__(self, spec: ObjectSpec, hand_height: float, scripted: ScriptedGraspConfig, period: float,
                  fingers: np.ndarray, config: Optional[ExpertConfig] = None):
         super().__init__()
+        self._spec, self._hand_height, self._scripted = spec, hand_height, scripted
         self._c = config or ExpertConfig()
-        self._spec, self._hand_height = spec, hand_height
-        self._scripted = planning_config(scripted, self._c)
         self._period = float(period)
         self._times = segment_times(scripted)
         names = np.asarray(fingers)
@@ -245,7 +237,8 @@ class StateExpert(LeafSystem):
         if key not in self._plans:
             if len(self._plans) > 256:
                 self._plans.clear()
-            self._plans[key] = make_plan(self._spec, key, self._hand_height, self._scripted)
+            self._plans[key] = make_plan(self._spec, key, self._hand_height, self._scripted,
+                                         self._c.thumb_axis_weight)
         return self._plans[key]
 
     def _moved(self, plan: Optional[ExpertPlan], pose) -> bool:

@@ -12,8 +12,8 @@ so a finger that meets the surface at joints ``q_touch`` (wherever that is) is c
 ``q_touch + squeeze_offset``: the label's squeeze measured from where contact happened, not
 from where the plan thought the surface was. Where the object stands where it was planned for,
 ``q_touch ~ q_pinch(0)`` and the command is the demonstrator's pinch. The expert passes its own
-planning configuration (:func:`hybrid_ctrl.expert.planning_config`: the demonstrator's, with the
-thumb-axis cost of :func:`hybrid_ctrl.scripted.thumb_axis_cost` on).
+thumb-axis weight (``ExpertConfig.thumb_axis_weight``: the cost of
+:func:`hybrid_ctrl.scripted.thumb_axis_cost`, which the clock demonstrator plans without).
 """
 
 from dataclasses import dataclass
@@ -64,11 +64,12 @@ class ExpertPlan:
 
 
 def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: float,
-              config: ScriptedGraspConfig) -> ExpertPlan:
-    """The plan for ``spec`` resting at ``pose`` = (x, y, yaw deg) on the desk."""
+              config: ScriptedGraspConfig, thumb_axis_weight: float = 0.0) -> ExpertPlan:
+    """The plan for ``spec`` resting at ``pose`` = (x, y, yaw deg) on the desk, its IK solves with
+    the thumb-axis cost at ``thumb_axis_weight`` (:func:`hybrid_ctrl.scripted.thumb_axis_cost`)."""
     x, y, yaw_deg = (float(v) for v in pose)
     p_WO = np.array([x, y, spec.half_height])
-    _, knots, ok = scripted_keyframes(spec, p_WO, hand_height, yaw_deg, config)
+    _, knots, ok = scripted_keyframes(spec, p_WO, hand_height, yaw_deg, config, thumb_axis_weight)
     q_open, _, q_hover, q_pre, q_pinch, q_lift, q_power = (np.asarray(k, float) for k in knots)
     grip = grip_plan(spec, config)
     plant, _, indexing = _kinematic_hand(hand_height)
@@ -76,7 +77,7 @@ def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: f
                                     box_pinch_height=config.box_pinch_height, face_margin=config.face_margin,
                                     box_thumb_height=config.box_thumb_height, thumb_on_normal=config.thumb_on_normal)
     q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch,
-                                         thumb_axis=thumb_axis_cost(spec, config))
+                                         thumb_axis=thumb_axis_cost(spec, config, thumb_axis_weight))
     tips = {tip: f for f, tip in enumerate(FINGER_TIPS.values())}
     gripping = tuple(sorted({tips[name] for name in grip.finger_y} | {THUMB}))
     for f in range(NUM_JOINTS // 4):  # fingers outside the grip keep the pinch's (open) joints

@@ -17,9 +17,9 @@ each ``face_margin`` inside the ends of its face (on the corner a tip slid off a
 rolled). Two more are available, off by default because they measured worse over the training
 boxes: the thumb at its own height (``box_thumb_height``) and opposite the fingers along the
 face normal instead of world x (``thumb_on_normal``). A third, off here and on in the
-state-feedback expert's plans (:func:`hybrid_ctrl.expert.planning_config`), is an IK cost that
-points the thumb's distal link along world +x tilted 20 degrees down on boxes and cylinders
-(``thumb_axis_weight``, :func:`thumb_axis_cost`): left free, on wide objects the link pointed
+state-feedback expert's plans (``ExpertConfig.thumb_axis_weight``), is an IK cost that points
+the thumb's distal link along world +x tilted 20 degrees down on boxes and cylinders
+(``thumb_axis_weight`` of :func:`scripted_keyframes`, :func:`thumb_axis_cost`): left free, on wide objects the link pointed
 across the hand and its unskinned box edge met the wall before the tip. The thumb starts tucked high under the
 palm (``open_thumb``) and comes down through a waypoint ``thumb_raise`` above its pre-pinch
 point: from the old low open posture it swept across the desk into the near end of a long
@@ -84,9 +84,9 @@ class ScriptedGraspConfig:
     thumb_on_normal: bool = False  # on a yawed box the thumb opposes the fingers along the face normal
     face_margin: float = 0.012  # m, on boxes each tip stays this far inside the ends of the face it presses
     open_thumb: List[float] = field(default_factory=lambda: list(OPEN_THUMB))  # rad, thumb joints 12-15 when open
-    # IK cost c (1 - cos angle) pointing the thumb's distal link along world +x tilted thumb_axis_down_deg
-    # down, on these shapes (0 weight: none; the state-feedback expert sets its own, ExpertConfig)
-    thumb_axis_weight: float = 0.0
+    # where a thumb-axis cost (thumb_axis_cost; its weight is the caller's, ExpertConfig's for the
+    # state-feedback expert, none for the clock demonstrator) points the thumb's distal link: world +x
+    # tilted this far down, on these shapes
     thumb_axis_down_deg: float = 20.0
     thumb_axis_shapes: List[str] = field(default_factory=lambda: ["box", "cylinder"])
     t_open: float = 0.5  # s, keyframe times
@@ -275,7 +275,7 @@ def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.nda
     for name, p in targets.items():
         lo, hi = (p[0], p[1]) if isinstance(p, tuple) else (p - tolerance, p + tolerance)
         ik.AddPositionConstraint(plant.GetFrameByName(name), np.zeros(3), plant.world_frame(), lo, hi)
-    if thumb_axis is not None and thumb_axis[0] > 0 and THUMB_TIP in targets:
+    if thumb_axis is not None and THUMB_TIP in targets:
         ik.AddAngleBetweenVectorsCost(plant.GetFrameByName(THUMB_DISTAL), np.array([0.0, 0.0, 1.0]),
                                       plant.world_frame(), np.asarray(thumb_axis[1], float), thumb_axis[0])
     seed = np.zeros(plant.num_positions())
@@ -287,20 +287,23 @@ def solve_tip_ik(plant, indexing, targets: Dict[str, np.ndarray], q_seed: np.nda
     return np.clip(solution, indexing.lower, indexing.upper), bool(result.is_success())
 
 
-def thumb_axis_cost(spec: ObjectSpec, c: ScriptedGraspConfig):
-    """The ``thumb_axis`` argument of :func:`solve_tip_ik` for ``spec`` (None: no cost).
+def thumb_axis_cost(spec: ObjectSpec, c: ScriptedGraspConfig, weight: float):
+    """The ``thumb_axis`` argument of :func:`solve_tip_ik` for ``spec`` at cost weight ``weight``
+    (None: no cost, for a weight of 0 or a shape outside ``c.thumb_axis_shapes``).
 
     On vertical walls (boxes, cylinders) a distal link pointing across the hand meets the wall
     with the unskinned edge of its box before the tip sphere, and then holds (or pushes) the
     object where the skin cannot feel it."""
-    if c.thumb_axis_weight <= 0 or spec.shape not in c.thumb_axis_shapes:
+    if weight <= 0 or spec.shape not in c.thumb_axis_shapes:
         return None
-    return c.thumb_axis_weight, thumb_axis_direction(c.thumb_axis_down_deg)
+    return weight, thumb_axis_direction(c.thumb_axis_down_deg)
 
 
 def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, yaw_deg: float = 0.0,
-                       config: ScriptedGraspConfig | None = None) -> Tuple[List[float], List[np.ndarray], bool]:
-    """Keyframe times and joint targets: open, pre-pinch, pinch, lift to the palm, power grasp."""
+                       config: ScriptedGraspConfig | None = None,
+                       thumb_axis_weight: float = 0.0) -> Tuple[List[float], List[np.ndarray], bool]:
+    """Keyframe times and joint targets: open, pre-pinch, pinch, lift to the palm, power grasp
+    (every IK solve with the thumb-axis cost of :func:`thumb_axis_cost` at ``thumb_axis_weight``)."""
     c = config or ScriptedGraspConfig()
     plant, _, indexing = _kinematic_hand(hand_height)
     yaw = np.radians(yaw_deg)
@@ -312,7 +315,7 @@ def scripted_keyframes(spec: ObjectSpec, p_WO: np.ndarray, hand_height: float, y
         return pinch_targets(*args, box_pinch_height=c.box_pinch_height, face_margin=c.face_margin,
                              box_thumb_height=c.box_thumb_height, thumb_on_normal=c.thumb_on_normal, **kwargs)
 
-    axis = thumb_axis_cost(spec, c)
+    axis = thumb_axis_cost(spec, c, thumb_axis_weight)
     q_pinch, s1 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, plan.squeeze), q_open, thumb_axis=axis)
     q_pre, s2 = solve_tip_ik(plant, indexing, targets(spec, p_WO, yaw, plan, -c.approach), q_pinch, thumb_axis=axis)
     q_hover = q_pre.copy()

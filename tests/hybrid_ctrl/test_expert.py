@@ -13,7 +13,7 @@ from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from hybrid_ctrl.controller import _add_expert
 from hybrid_ctrl.episode import run_episode
-from hybrid_ctrl.expert import CLOSE, HOVER, LIFT, PHASES, ExpertConfig, StateExpert, desk_pose, planning_config
+from hybrid_ctrl.expert import CLOSE, HOVER, LIFT, PHASES, ExpertConfig, StateExpert, desk_pose
 from hybrid_ctrl.expert_plan import finger_joints, make_plan
 from hybrid_ctrl.expert_tilt import TiltCorrector
 from hybrid_ctrl.scenario import load_scenario
@@ -25,7 +25,7 @@ from plant.station import build_sim_station
 
 HAND_HEIGHT = 0.13
 PERIOD = 0.01
-PLANNING = planning_config(ScriptedGraspConfig(), ExpertConfig())  # what the expert plans with
+AXIS = ExpertConfig().thumb_axis_weight  # the expert plans with its thumb-axis cost
 LAYOUT = load_layout("paper-384")
 
 
@@ -89,7 +89,7 @@ def test_the_phase_follows_events_not_the_clock():
     approach however long the clock runs; a touch on a gripping finger moves the phase to the
     closing."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(3.0)  # the clock demonstrator would be pinching by now
     assert rig.phase() == "hover"
@@ -116,7 +116,7 @@ def test_the_label_is_the_command_the_horizon_ahead_along_the_experts_own_answer
     later to a hand that follows it (its own answer, not the hand's trajectory); with H = 0 it
     is the command itself."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     state = _state(0.1, 0.0, 0.0, spec.half_height)
     labels, commands, _ = _follow(Rig(spec, state, plan.q_open, speed=0.2, config=ExpertConfig(label_horizon=0.0)), 0.5)
     assert np.allclose(labels, commands)
@@ -138,7 +138,7 @@ def test_watching_a_hand_that_strays_from_its_memory_the_expert_starts_from_the_
     approach, as a takeover would) and commands from where the hand is; with ``watch_gap`` 0
     its memory runs on and its command points at a grasp the hand is nowhere near."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     state = _state(0.1, 0.0, 0.0, spec.half_height)
     seen = {}
     for gap in (0.15, 0.0):
@@ -160,7 +160,7 @@ def test_an_approach_stopped_short_of_its_target_moves_on():
     phase once they have been still with the command at its lead bound: the approach never
     waits for ever."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(0.05)
     rig.set_q(plan.q_hover)  # the hover reached: the pre-pinch segment starts
@@ -177,7 +177,7 @@ def test_a_touching_finger_is_squeezed_from_where_it_touched():
     """The index touches 1 cm (in joint terms: anywhere) short of the plan's surface: it is
     commanded the label's squeeze beyond where it touched, not the plan's pinch."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     index = finger_joints(0)
     q = plan.q_pre + 0.6 * (plan.q_pinch - plan.q_pre)  # part way along the closing
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), q, _tactile(index=1.0))
@@ -193,7 +193,7 @@ def test_a_touching_finger_is_squeezed_from_where_it_touched():
 def test_a_softer_label_squeezes_less():
     soft = load_catalog().get("sponge")
     hard = dataclasses.replace(soft, labels=(soft.labels[0], soft.labels[1], 1.0, 0.0, soft.labels[4], soft.labels[5]))
-    offsets = [np.linalg.norm(make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING).squeeze_offset)
+    offsets = [np.linalg.norm(make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS).squeeze_offset)
                for s in (soft, hard)]
     assert offsets[0] < offsets[1]
 
@@ -202,7 +202,7 @@ def test_the_same_state_and_memory_give_one_label_at_any_time():
     """The tick's answer depends on the state and the expert's memory alone: the same context
     with its clock moved gives the same command and label."""
     spec = load_catalog().get("purse")
-    plan = make_plan(spec, (0.1, 0.0, 10.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 10.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     rig = Rig(spec, _state(0.1, 0.0, 10.0, spec.half_height), plan.q_hover)
     rig.simulator.AdvanceTo(0.5)
     later = rig.simulator.get_context().Clone()
@@ -223,7 +223,7 @@ def test_a_state_held_still_gets_one_label_whenever_it_is_reached():
     max_lead, so it settles instead of running on with the clock, and the label is that
     command's ``label_horizon`` look-ahead."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(1.0)
     first, command = rig.out("label").copy(), rig.out("joint_targets").copy()
@@ -239,7 +239,7 @@ def test_a_grasp_in_the_air_is_taken_over_and_carried_to_the_palm():
     open the hand (the gripping fingers squeezed from where they are, the ring finger the plan
     leaves out held where it is), and moves the tips up, carrying the object toward the palm."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     s = 0.02 / plan.lift_height
     q = plan.q_pinch + s * (plan.q_lift - plan.q_pinch)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height + 0.02), q, _tactile(index=2.0, middle=2.0, thumb=3.0))
@@ -266,7 +266,7 @@ def test_taking_over_reads_the_phase_from_the_state_not_from_what_it_watched():
     pre-pinch, no touch, give the pre-pinch approach from those joints, led by at most
     ``max_lead``; a thumb on the object gives the closing with the thumb squeezed from there."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     q = plan.q_hover + 0.4 * (plan.q_pre - plan.q_hover)
     rigs = {driving: Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, driving=driving)
             for driving in (None, 0.0)}
@@ -299,7 +299,7 @@ def test_an_object_held_up_by_another_controller_is_taken_over_with_its_command(
     far from the joints (its squeeze) and one finger on the skin: the expert keeps that command
     (it never loosens a grasp it is handed) and does not turn it with one tip."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     q = plan.q_lift
     handover = q + 0.3
     tilted = _state(0.1, 0.0, 0.0, spec.half_height + 0.05)
@@ -317,7 +317,7 @@ def test_a_held_object_that_sags_is_squeezed_harder():
     get one more quarter of the label's squeeze (the regrip), the others nothing; held at the
     new height, nothing more."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, PLANNING)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
     q = plan.q_pinch + 0.02 / plan.lift_height * (plan.q_lift - plan.q_pinch)
     held = _state(0.1, 0.0, 0.0, spec.half_height + 0.02)
     still, sagging = (Rig(spec, held, q, _tactile(index=2.0, middle=2.0, thumb=3.0)) for _ in range(2))

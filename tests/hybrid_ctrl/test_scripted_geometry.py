@@ -93,14 +93,13 @@ def test_the_thumb_axis_cost_points_the_distal_link_into_the_wall_and_keeps_the_
     from hybrid_ctrl.scripted import scripted_keyframes, thumb_axis_direction
 
     centre = np.array([0.092, 0.004, purse.half_height])
-    plain = ScriptedGraspConfig()
-    aimed = ScriptedGraspConfig(thumb_axis_weight=1.0)
-    _, k0, _ = scripted_keyframes(purse, centre, 0.13, -25.0, plain)
-    _, k1, _ = scripted_keyframes(purse, centre, 0.13, -25.0, aimed)
-    direction = thumb_axis_direction(aimed.thumb_axis_down_deg)
-    plan = grip_plan(purse, aimed)
-    target = pinch_targets(purse, centre, np.radians(-25.0), plan, plan.squeeze, box_pinch_height=aimed.box_pinch_height,
-                           face_margin=aimed.face_margin, box_thumb_height=aimed.box_thumb_height)[THUMB_TIP]
+    config = ScriptedGraspConfig()
+    _, k0, _ = scripted_keyframes(purse, centre, 0.13, -25.0, config)
+    _, k1, _ = scripted_keyframes(purse, centre, 0.13, -25.0, config, thumb_axis_weight=1.0)
+    direction = thumb_axis_direction(config.thumb_axis_down_deg)
+    plan = grip_plan(purse, config)
+    target = pinch_targets(purse, centre, np.radians(-25.0), plan, plan.squeeze, box_pinch_height=config.box_pinch_height,
+                           face_margin=config.face_margin, box_thumb_height=config.box_thumb_height)[THUMB_TIP]
     angles = []
     for knots in (k0, k1):
         axis, tip = _distal_axis_and_tip(knots[4])  # the pinch
@@ -110,12 +109,11 @@ def test_the_thumb_axis_cost_points_the_distal_link_into_the_wall_and_keeps_the_
 
 
 def test_the_thumb_axis_cost_is_off_for_the_clock_demonstrator_and_on_round_shapes(purse):
-    from hybrid_ctrl.expert import ExpertConfig, planning_config
+    from hybrid_ctrl.expert import ExpertConfig
     from hybrid_ctrl.scripted import thumb_axis_cost
 
     mango = load_catalog().get("mango_replica")  # an ellipsoid
-    assert thumb_axis_cost(purse, ScriptedGraspConfig()) is None  # the clock's keyframes are unchanged
-    assert thumb_axis_cost(mango, ScriptedGraspConfig(thumb_axis_weight=1.0)) is None
-    weight, direction = thumb_axis_cost(purse, planning_config(ScriptedGraspConfig(), ExpertConfig()))
+    assert thumb_axis_cost(purse, ScriptedGraspConfig(), 0.0) is None  # the clock's keyframes are unchanged
+    assert thumb_axis_cost(mango, ScriptedGraspConfig(), 1.0) is None
+    weight, direction = thumb_axis_cost(purse, ScriptedGraspConfig(), ExpertConfig().thumb_axis_weight)
     assert weight == ExpertConfig().thumb_axis_weight > 0 and np.linalg.norm(direction) == pytest.approx(1.0)
-    assert thumb_axis_cost(purse, planning_config(ScriptedGraspConfig(), ExpertConfig(thumb_axis_weight=0.0))) is None
