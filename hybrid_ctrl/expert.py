@@ -64,7 +64,8 @@ never of the clock.
 **Feedback on a held object.** From the lift on, with the object off the desk, a correction
 in the memory is added to the command (and taken off the joints before their progress is
 measured): the tilt feedback (:mod:`hybrid_ctrl.expert_tilt`, ``tilt_gain`` of its joint
-step each tick) and a regrip, ``regrip_step`` more of
+step each tick; with ``turn_yaw`` it also turns a cylinder's axis back onto world y about the
+vertical) and a regrip, ``regrip_step`` more of
 the label's squeeze ``squeeze_offset`` on the gripping fingers each time the object has sagged
 ``slip_drop`` below the highest it has been held (at most ``regrips`` times); each joint's
 total is bounded by ``tilt_limit`` (``tilt_soft_limit`` on a soft object, whose surface the tips
@@ -143,6 +144,9 @@ class ExpertConfig:
     # the weight of the IK cost pointing the thumb's distal link into the wall it presses in the
     # expert's plans (hybrid_ctrl.scripted.thumb_axis_cost; the clock demonstrator plans without; 0: none)
     thumb_axis_weight: float = 1.0
+    # the tilt feedback also turns a held cylinder's axis back about the vertical (its yaw, an
+    # error the success metric counts; hybrid_ctrl.expert_tilt.tilt_rotation)
+    turn_yaw: bool = True
 
 
 def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
@@ -304,7 +308,7 @@ class StateExpert(LeafSystem):
         if m["carry"][0]:  # carry the object up toward the palm: the tips move it up, at most carry_step a tick
             rise = float(np.clip(c.carry_gain * (self._palm_gap(obj) - 0.5 * c.carry_gap), 0.0, c.carry_step))
         gain = c.tilt_gain if holding >= 2 else 0.0  # a tilt is turned back by two tips on the object, at least
-        step = self._tilt.increment(q, self._spec, obj, grip, gain, np.array([0.0, 0.0, rise]))
+        step = self._tilt.increment(q, self._spec, obj, grip, gain, np.array([0.0, 0.0, rise]), c.turn_yaw)
         m["held_height"][0] = max(m["held_height"][0], height)
         if m["held_height"][0] - height > c.slip_drop and m["regrips"][0] < c.regrips:
             m["regrips"][0] += 1

@@ -6,8 +6,10 @@ object's orientation and turns it back with the tips it holds it by. With ``a`` 
 grasp axis in the world (body z for boxes and ellipsoids, body y for cylinders: the axis
 :mod:`hybrid_ctrl.success` judges), sign-aligned with its target ``t``, the rotation that would
 take ``a`` onto ``t`` is, to first order, ``omega = a x t`` (magnitude ``sin`` of the error). Its
-horizontal part (a tilt, not a turn about the vertical) moves each gripping tip, at ``r`` from
-the object's centre, by ``omega x r``: a motion tangent to the object that keeps the squeeze.
+horizontal part (a tilt), and on a cylinder with ``turn`` its vertical part too (a cylinder's
+axis turned about the vertical, off world y, is an error the metric counts; a box's or an
+ellipsoid's turn about its vertical axis is not), moves each gripping tip, at ``r`` from the
+object's centre, by ``omega x r``: a motion tangent to the object that keeps the squeeze.
 The joints' share of it is the damped least-squares solution of the tip's translational
 Jacobian ``J`` (3 x 4, that finger's joints)::
 
@@ -33,9 +35,10 @@ TIP_OF_FINGER = (FINGER_TIPS["index"], FINGER_TIPS["middle"], FINGER_TIPS["ring"
 DAMPING = 0.01  # m, lambda of the damped least squares
 
 
-def tilt_rotation(spec: ObjectSpec, quaternion_wxyz: np.ndarray) -> np.ndarray:
+def tilt_rotation(spec: ObjectSpec, quaternion_wxyz: np.ndarray, turn: bool = False) -> np.ndarray:
     """``omega`` (3,): the horizontal part of ``a x t``, the small rotation that turns the
-    object's grasp axis ``a`` back onto its target ``t`` (zero for a sphere)."""
+    object's grasp axis ``a`` back onto its target ``t`` (zero for a sphere); with ``turn`` on a
+    cylinder, all of it (its axis turned about the vertical is an error too)."""
     if spec.shape == "sphere":
         return np.zeros(3)
     q = np.asarray(quaternion_wxyz, float)
@@ -44,7 +47,8 @@ def tilt_rotation(spec: ObjectSpec, quaternion_wxyz: np.ndarray) -> np.ndarray:
     if a @ t < 0:
         a = -a
     omega = np.cross(a, t)
-    omega[2] = 0.0
+    if not (turn and spec.shape == "cylinder"):
+        omega[2] = 0.0
     return omega
 
 
@@ -69,13 +73,14 @@ class TiltCorrector:
         self._plant.SetPositions(self._context, positions)
 
     def increment(self, q: np.ndarray, spec: ObjectSpec, object_state: np.ndarray,
-                  fingers: Sequence[int], gain: float = 1.0, translation: np.ndarray | None = None) -> np.ndarray:
+                  fingers: Sequence[int], gain: float = 1.0, translation: np.ndarray | None = None,
+                  turn: bool = False) -> np.ndarray:
         """``dq`` (16,) for the gripping ``fingers`` at joints ``q``, object state
         ``[qw qx qy qz x y z, ...]`` (zero elsewhere): ``gain`` of the tilt's joint step, plus
         the joints' share of moving every tip by ``translation`` (m; the object carried with
         the tips)."""
         dq = np.zeros(NUM_JOINTS)
-        omega = gain * tilt_rotation(spec, object_state[:4])
+        omega = gain * tilt_rotation(spec, object_state[:4], turn)
         shift = np.zeros(3) if translation is None else np.asarray(translation, float)
         if not (np.any(omega) or np.any(shift)):
             return dq

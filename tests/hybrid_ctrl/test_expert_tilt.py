@@ -43,6 +43,20 @@ def test_the_rotation_turns_the_grasp_axis_back_onto_its_target():
     assert not np.any(tilt_rotation(load_catalog().get("potato_chip_cylinder"), _quaternion(0.0, 0.0)))
 
 
+def test_a_cylinder_turned_about_the_vertical_is_turned_back_only_when_asked():
+    """A cylinder yawed 12 deg (its axis off world y: an error the metric counts): with ``turn``
+    the rotation is about the vertical and takes the axis back onto y; without, none. Other
+    shapes' yaw is never an error."""
+    tube, mango = load_catalog().get("potato_chip_cylinder"), load_catalog().get("mango_replica")
+    q = _quaternion(0.0, 0.0, np.radians(12.0))
+    assert not np.any(tilt_rotation(tube, q))
+    omega = tilt_rotation(tube, q, turn=True)
+    assert abs(omega[2]) > 0.15 and np.allclose(omega[:2], 0.0)
+    R = RotationMatrix(RollPitchYaw(0.0, 0.0, np.radians(12.0))).matrix()
+    assert orientation_error_deg(tube, _rotate(omega) @ R) < 0.1 * orientation_error_deg(tube, R)
+    assert not np.any(tilt_rotation(mango, q, turn=True))
+
+
 def test_the_joint_step_moves_each_tip_by_the_rotation():
     """``dq`` moves every gripping tip by ``omega x r`` to first order (the damped least squares
     costs a little of it)."""
@@ -81,3 +95,19 @@ def test_the_feedback_keeps_a_pinched_ellipsoid_upright():
         errors[gain] = run_episode(scenario, trial=2)["orientation_error_deg"]
     assert errors[0.0] > MAX_ORIENTATION_ERROR
     assert errors[base.expert.tilt_gain] < 5.0
+
+
+def test_the_turn_feedback_brings_a_yawed_cylinder_round_to_the_hand():
+    """The kitchen paper lying 10 deg off the hand's axis (pose draw 0 of seed 2027, yaw fixed):
+    held by the expert without the turn it ends 14 deg off; with it, within a few degrees."""
+    base = trial_scenario(load_scenario("sims/expert.yaml"), "kitchen_paper", 2027)
+    base.station.object_yaw = 10.0
+    base.randomization.cylinder_yaw_range = 0.0
+    errors = {}
+    for turn in (False, True):
+        scenario = dataclasses.replace(base, expert=dataclasses.replace(base.expert, turn_yaw=turn))
+        summary = run_episode(scenario, trial=0)
+        assert summary["palm_distance"] < 0.02  # held at the palm either way
+        errors[turn] = summary["orientation_error_deg"]
+    assert errors[False] > 10.0
+    assert errors[True] < 4.0
