@@ -76,7 +76,8 @@ class TiltCorrector:
                   fingers: Sequence[int], gain: float = 1.0, translation: np.ndarray | None = None,
                   turn: bool = False) -> np.ndarray:
         """``dq`` (16,) for the gripping ``fingers`` at joints ``q``, object state
-        ``[qw qx qy qz x y z, ...]`` (zero elsewhere): ``gain`` of the tilt's joint step, plus
+        ``[qw qx qy qz x y z, ...]`` (zero elsewhere): ``gain`` of the tilt's joint step (with
+        ``turn``, a cylinder's turn about the vertical too: :func:`tilt_rotation`), plus
         the joints' share of moving every tip by ``translation`` (m; the object carried with
         the tips)."""
         dq = np.zeros(NUM_JOINTS)
