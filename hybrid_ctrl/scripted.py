@@ -19,11 +19,11 @@ boxes: the thumb at its own height (``box_thumb_height``) and opposite the finge
 face normal instead of world x (``thumb_on_normal``). A third, off here and on in the
 state-feedback expert's plans (``ExpertConfig.thumb_axis_weight``), is an IK cost that points
 the thumb's distal link along world +x tilted 20 degrees down on boxes and cylinders
-(``thumb_axis_weight`` of :func:`scripted_keyframes`, :func:`thumb_axis_cost`): left free, on wide objects the link pointed
-across the hand and its unskinned box edge met the wall before the tip. The thumb starts tucked high under the
-palm (``open_thumb``) and comes down through a waypoint ``thumb_raise`` above its pre-pinch
-point: from the old low open posture it swept across the desk into the near end of a long
-yawed box.
+(``thumb_axis_weight`` of :func:`scripted_keyframes`, :func:`thumb_axis_cost`): left free, on
+wide objects the link pointed across the hand and its unskinned box edge met the wall before
+the tip. The thumb starts tucked high under the palm (``open_thumb``) and comes down through
+a waypoint ``thumb_raise`` above its pre-pinch point: from a low open posture it swept across
+the desk into the near end of a long yawed box.
 
 Joint targets are interpolated linearly between the keyframes (``open -> thumb waypoint ->
 pre-pinch -> pinch -> lift -> final``) and sampled at the control period. Boxes

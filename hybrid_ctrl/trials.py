@@ -67,7 +67,8 @@ def partial_path(path: Path | str) -> Path:
 
 
 # Bumped by a change that alters what a trial of an unchanged scenario does (a new default with
-# another behaviour, e.g. ExpertConfig.thumb_axis_weight, ExpertConfig.turn_yaw): finished trials of older code are run again.
+# another behaviour, e.g. ExpertConfig.thumb_axis_weight, ExpertConfig.turn_yaw): finished
+# trials of older code are run again.
 TRIAL_BEHAVIOUR_VERSION = 2
 
 
