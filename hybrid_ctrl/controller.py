@@ -215,9 +215,11 @@ def _add_expert(builder, station_diagram, scenario: Scenario, spec: ObjectSpec, 
     """The state-feedback expert (:class:`hybrid_ctrl.expert.StateExpert`, named ``expert``),
     reading the station's object state, hand state and skin: the controller, the takeover's
     second driver or the labeller of visited states."""
+    told = planning_spec(scenario, spec)
+    row = load_safety_limits(scenario).for_labels(told.labels, told.name)
     expert = builder.AddNamedSystem("expert", StateExpert(
-        planning_spec(scenario, spec), scenario.station.hand_height, scenario.scripted, scenario.control_period,
-        layout.fingers, scenario.expert))
+        told, scenario.station.hand_height, scenario.scripted, scenario.control_period,
+        layout.fingers, scenario.expert, (row.finger_max, row.total_max)))
     for name in (ports.OBJECT_STATE, ports.HAND_STATE, ports.HAND_TACTILE):
         builder.Connect(station_diagram.GetOutputPort(name), expert.GetInputPort(name))
     return expert

@@ -65,9 +65,12 @@ never of the clock.
 in the memory is added to the command (and taken off the joints before their progress is
 measured): the tilt feedback (:mod:`hybrid_ctrl.expert_tilt`, ``tilt_gain`` of its joint
 step each tick; with ``turn_yaw`` it also turns a cylinder's axis back onto world y about the
-vertical) and a regrip, ``regrip_step`` more of
+vertical), a regrip, ``regrip_step`` more of
 the label's squeeze ``squeeze_offset`` on the gripping fingers each time the object has sagged
-``slip_drop`` below the highest it has been held (at most ``regrips`` times); each joint's
+``slip_drop`` below the highest it has been held (at most ``regrips`` times), and the force
+ceiling: told its class's limits (``force_limits``, the safety filter's row), a gripping finger
+pressing over ``force_ceiling`` of the finger limit, or a hand over that share of the total,
+backs off along its squeeze (:meth:`StateExpert._correct`); each joint's
 total is bounded by ``tilt_limit`` (``tilt_soft_limit`` on a soft object, whose surface the tips
 shear rather than turn once the correction grows).
 
@@ -147,6 +150,12 @@ class ExpertConfig:
     # the tilt feedback also turns a held cylinder's axis back about the vertical (its yaw, an
     # error the success metric counts; hybrid_ctrl.expert_tilt.tilt_rotation)
     turn_yaw: bool = True
+    # share of the class's force limits (its finger_max and total_max) the expert holds a lifted
+    # object under: a gripping finger over it backs off along its squeeze (0: no ceiling)
+    # m: the plan's squeeze offset from two IK solves this exact (expert_plan.make_plan; 0: the keyframes')
+    squeeze_tolerance: float = 0.0005
+    force_ceiling: float = 0.85
+    ceiling_gain: float = 0.05  # per tick, share of the squeeze backed off per unit of relative overshoot
 
 
 def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
@@ -201,11 +210,15 @@ class StateExpert(LeafSystem):
     ``phase`` (1: index into :data:`PHASES`) and ``replans`` (1: plans made).
 
     ``spec``: the object as the expert is told about it (its labels pick the squeeze);
-    ``fingers``: the skin layout's finger name per taxel (``SkinLayout.fingers``)."""
+    ``fingers``: the skin layout's finger name per taxel (``SkinLayout.fingers``);
+    ``force_limits``: (finger_max, total_max) N of the object's class (the safety filter's row),
+    under ``force_ceiling`` of which it holds a lifted object (None: no ceiling)."""
 
     def __init__(self, spec: ObjectSpec, hand_height: float, scripted: ScriptedGraspConfig, period: float,
-                 fingers: np.ndarray, config: Optional[ExpertConfig] = None):
+                 fingers: np.ndarray, config: Optional[ExpertConfig] = None,
+                 force_limits: Optional[Tuple[float, float]] = None):
         super().__init__()
+        self._limits = None if force_limits is None else tuple(float(v) for v in force_limits)
         self._spec, self._hand_height, self._scripted = spec, hand_height, scripted
         self._c = config or ExpertConfig()
         self._period = float(period)
@@ -242,7 +255,7 @@ class StateExpert(LeafSystem):
             if len(self._plans) > 256:
                 self._plans.clear()
             self._plans[key] = make_plan(self._spec, key, self._hand_height, self._scripted,
-                                         self._c.thumb_axis_weight)
+                                         self._c.thumb_axis_weight, self._c.squeeze_tolerance)
         return self._plans[key]
 
     def _moved(self, plan: Optional[ExpertPlan], pose) -> bool:
@@ -263,7 +276,8 @@ class StateExpert(LeafSystem):
         if not (np.all(np.isfinite(obj)) and np.all(np.isfinite(hand))):
             return  # keep the last command (a fault never releases a grasp)
         tactile = np.asarray(self._tactile.Eval(context)).reshape(-1, 3)[:, 2]
-        touch = np.array([tactile[idx].sum() > self._c.touch_force for idx in self._finger_of_taxel])
+        forces = np.array([tactile[idx].sum() for idx in self._finger_of_taxel])
+        touch = forces > self._c.touch_force
         pose = desk_pose(obj)
         lifted = obj[6] - self._spec.half_height > self._c.lifted_height
         resting = float(np.linalg.norm(obj[10:13])) < self._c.rest_speed
@@ -290,7 +304,8 @@ class StateExpert(LeafSystem):
             phase = self._resume(m, plan, q, touch, deltas, grip, handover, height > self._c.lifted_height)
         phase = self._events(phase, m, plan, deltas, q, v, touch, height, resting, grip, obj)
         if phase >= LIFT and height > self._c.lifted_height:
-            self._correct(m, plan, q, obj, height, grip, int(touch[grip].sum()))
+            self._correct(m, plan, q, obj, height, grip, int(touch[grip].sum()),
+                          forces, float(tactile.sum()))
         command, label = self._command(phase, m, plan, deltas, q - m["correction"], v, touch, grip)
         if phase >= LIFT:
             command, label = command + m["correction"], label + m["correction"]
@@ -298,11 +313,18 @@ class StateExpert(LeafSystem):
         for name, i in self._x.items():
             state.get_mutable_vector(i).SetFromVector(m[name])
 
-    def _correct(self, m, plan: ExpertPlan, q: np.ndarray, obj: np.ndarray, height: float, grip, holding: int) -> None:
+    def _correct(self, m, plan: ExpertPlan, q: np.ndarray, obj: np.ndarray, height: float, grip, holding: int,
+                 forces: np.ndarray, total: float) -> None:
         """Feedback on a held object, added to the memory's ``correction``: the tilt feedback
-        (:mod:`hybrid_ctrl.expert_tilt`) and the regrip, one more
+        (:mod:`hybrid_ctrl.expert_tilt`), the regrip, one more
         ``regrip_step`` of the label's squeeze each time the object has sagged ``slip_drop``
-        below the highest it has been held (at most ``regrips`` times)."""
+        below the highest it has been held (at most ``regrips`` times), and the force ceiling:
+        with ``force_limits`` (U, T), ``r = force_ceiling``, finger ``f``'s skin total
+        ``forces[f]`` = ``F_f`` and the hand's ``total`` = ``F``, each gripping finger backs off
+        along its squeeze ``o_f`` by its relative overshoot ``e_f``::
+
+            e_f = max(0, F_f - r U) / U + max(0, F - r T) / T
+            dq_f = -ceiling_gain * min(1, e_f) * o_f"""
         c = self._c
         rise = 0.0
         if m["carry"][0]:  # carry the object up toward the palm: the tips move it up, at most carry_step a tick
@@ -316,6 +338,14 @@ class StateExpert(LeafSystem):
             for f in grip:
                 j = finger_joints(f)
                 step[j] += c.regrip_step * plan.squeeze_offset[j]
+        if self._limits is not None and c.force_ceiling > 0:
+            finger_max, total_max = self._limits
+            r = c.force_ceiling
+            over_total = max(0.0, total - r * total_max) / total_max
+            for f in grip:
+                over = min(1.0, max(0.0, forces[f] - r * finger_max) / finger_max + over_total)
+                j = finger_joints(f)
+                step[j] -= c.ceiling_gain * over * plan.squeeze_offset[j]
         limit = c.carry_limit if m["carry"][0] else c.tilt_soft_limit if self._spec.soft else c.tilt_limit
         m["correction"][:] = np.clip(m["correction"] + step, -limit, limit)
 

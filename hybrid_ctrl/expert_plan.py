@@ -3,16 +3,19 @@ squeeze as a joint-space offset from the surface.
 
 For the object resting at ``(x, y, yaw)`` the plan holds the demonstrator's keyframes
 (:func:`hybrid_ctrl.scripted.scripted_keyframes`: open, hover, pre-pinch, pinch, lift, power)
-and one more inverse-kinematics solve, the pinch with every tip sphere *on* the surface
-(squeeze 0). Their difference is the squeeze in joint space::
+and the squeeze in joint space, from two inverse-kinematics solves of the pinch, every tip
+sphere *on* the surface (squeeze 0) and the label's ``squeeze`` inside it::
 
     squeeze_offset = q_pinch(squeeze) - q_pinch(0)            (16,), rad
 
-so a finger that meets the surface at joints ``q_touch`` (wherever that is) is commanded
-``q_touch + squeeze_offset``: the label's squeeze measured from where contact happened, not
+each solve exact to ``ExpertConfig.squeeze_tolerance`` (the keyframes' own 2 mm box is as large
+as a soft label's whole squeeze: the difference of two such solves left the fingers 0-50 % of
+it); ``q_surface`` is ``q_pinch - squeeze_offset``. So a finger that meets the surface at
+joints ``q_touch`` (wherever that is) is commanded ``q_touch + squeeze_offset``: the label's squeeze measured from where contact happened, not
 from where the plan thought the surface was. Where the object stands where it was planned for,
-``q_touch ~ q_pinch(0)`` and the command is the demonstrator's pinch. The expert passes its own
-thumb-axis weight (``ExpertConfig.thumb_axis_weight``: the cost of
+a finger touches at ``q_pinch(0)`` and is commanded ``q_pinch(squeeze)``, the label's depth (the
+demonstrator's keyframe ``q_pinch`` may fall short of it by its tolerance). The expert passes
+its own thumb-axis weight (``ExpertConfig.thumb_axis_weight``: the cost of
 :func:`hybrid_ctrl.scripted.thumb_axis_cost`, which the clock demonstrator plans without).
 """
 
@@ -64,9 +67,15 @@ class ExpertPlan:
 
 
 def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: float,
-              config: ScriptedGraspConfig, thumb_axis_weight: float = 0.0) -> ExpertPlan:
+              config: ScriptedGraspConfig, thumb_axis_weight: float = 0.0,
+              squeeze_tolerance: float = 0.0) -> ExpertPlan:
     """The plan for ``spec`` resting at ``pose`` = (x, y, yaw deg) on the desk, its IK solves with
-    the thumb-axis cost at ``thumb_axis_weight`` (:func:`hybrid_ctrl.scripted.thumb_axis_cost`)."""
+    the thumb-axis cost at ``thumb_axis_weight`` (:func:`hybrid_ctrl.scripted.thumb_axis_cost`).
+
+    ``squeeze_tolerance`` > 0 (m): the squeeze offset is the difference of two solves that place
+    every tip within that distance (on the surface, then ``squeeze`` inside it) rather than of the
+    keyframes' (2 mm per axis, as much as a soft label's whole squeeze); ``q_surface`` is then
+    ``q_pinch`` minus that offset. Where either tight solve fails the keyframes' difference stays."""
     x, y, yaw_deg = (float(v) for v in pose)
     p_WO = np.array([x, y, spec.half_height])
     _, knots, ok = scripted_keyframes(spec, p_WO, hand_height, yaw_deg, config, thumb_axis_weight)
@@ -76,8 +85,16 @@ def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: f
     surface_targets = pinch_targets(spec, p_WO, np.radians(yaw_deg), grip, 0.0,
                                     box_pinch_height=config.box_pinch_height, face_margin=config.face_margin,
                                     box_thumb_height=config.box_thumb_height, thumb_on_normal=config.thumb_on_normal)
-    q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch,
-                                         thumb_axis=thumb_axis_cost(spec, config, thumb_axis_weight))
+    axis = thumb_axis_cost(spec, config, thumb_axis_weight)
+    q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch, thumb_axis=axis)
+    if squeeze_tolerance > 0:
+        on, ok_on = solve_tip_ik(plant, indexing, surface_targets, q_surface, squeeze_tolerance, axis)
+        inside, ok_inside = solve_tip_ik(plant, indexing, pinch_targets(
+            spec, p_WO, np.radians(yaw_deg), grip, grip.squeeze, box_pinch_height=config.box_pinch_height,
+            face_margin=config.face_margin, box_thumb_height=config.box_thumb_height,
+            thumb_on_normal=config.thumb_on_normal), on, squeeze_tolerance, axis)
+        if ok_on and ok_inside:
+            q_surface = q_pinch - (inside - on)
     tips = {tip: f for f, tip in enumerate(FINGER_TIPS.values())}
     gripping = tuple(sorted({tips[name] for name in grip.finger_y} | {THUMB}))
     for f in range(NUM_JOINTS // 4):  # fingers outside the grip keep the pinch's (open) joints

@@ -67,9 +67,9 @@ def partial_path(path: Path | str) -> Path:
 
 
 # Bumped by a change that alters what a trial of an unchanged scenario does (a new default with
-# another behaviour, e.g. ExpertConfig.thumb_axis_weight, ExpertConfig.turn_yaw): finished
-# trials of older code are run again.
-TRIAL_BEHAVIOUR_VERSION = 2
+# another behaviour, e.g. ExpertConfig.thumb_axis_weight, turn_yaw, force_ceiling,
+# squeeze_tolerance): finished trials of older code are run again.
+TRIAL_BEHAVIOUR_VERSION = 3
 
 
 def task_key(task) -> str:

@@ -17,15 +17,17 @@ from hybrid_ctrl.expert import CLOSE, HOVER, LIFT, PHASES, ExpertConfig, StateEx
 from hybrid_ctrl.expert_plan import finger_joints, make_plan
 from hybrid_ctrl.expert_tilt import TiltCorrector
 from hybrid_ctrl.scenario import load_scenario
-from hybrid_ctrl.scripted import ScriptedGraspConfig
+from hybrid_ctrl.scripted import FINGER_TIPS, THUMB_TIP, ScriptedGraspConfig, _kinematic_hand, grip_plan
 from plant import ports
+from plant.allegro_figures import FINGERS
 from plant.objects import load_catalog
 from plant.skin_layout import load_layout
 from plant.station import build_sim_station
 
 HAND_HEIGHT = 0.13
 PERIOD = 0.01
-AXIS = ExpertConfig().thumb_axis_weight  # the expert plans with its thumb-axis cost
+AXIS = ExpertConfig().thumb_axis_weight  # the expert plans with its thumb-axis cost ...
+TOL = ExpertConfig().squeeze_tolerance  # ... and its exact squeeze
 LAYOUT = load_layout("paper-384")
 
 
@@ -46,14 +48,15 @@ def _tactile(**finger_forces):
 class Rig:
     """The expert fed by constant sources that a test sets."""
 
-    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None, handover=None, config=None):
+    def __init__(self, spec, object_state, q, tactile=None, speed=0.0, driving=None, handover=None, config=None,
+                 force_limits=None):
         builder = DiagramBuilder()
         self.speed = speed  # rad/s the joints report (above the stall speed: a hand still travelling)
         self.obj = builder.AddSystem(ConstantVectorSource(object_state))
         self.hand = builder.AddSystem(ConstantVectorSource(np.concatenate([q, np.full(16, speed)])))
         self.skin = builder.AddSystem(ConstantVectorSource(_tactile() if tactile is None else tactile))
         self.expert = builder.AddSystem(StateExpert(spec, HAND_HEIGHT, ScriptedGraspConfig(), PERIOD, LAYOUT.fingers,
-                                                    config))
+                                                    config, force_limits))
         for source, name in ((self.obj, "object.state"), (self.hand, "hand.state"), (self.skin, "hand.tactile")):
             builder.Connect(source.get_output_port(), self.expert.GetInputPort(name))
         if driving is not None:  # whether the expert drives (a takeover switch's ``driver``)
@@ -89,7 +92,7 @@ def test_the_phase_follows_events_not_the_clock():
     approach however long the clock runs; a touch on a gripping finger moves the phase to the
     closing."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(3.0)  # the clock demonstrator would be pinching by now
     assert rig.phase() == "hover"
@@ -116,7 +119,7 @@ def test_the_label_is_the_command_the_horizon_ahead_along_the_experts_own_answer
     later to a hand that follows it (its own answer, not the hand's trajectory); with H = 0 it
     is the command itself."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     state = _state(0.1, 0.0, 0.0, spec.half_height)
     labels, commands, _ = _follow(Rig(spec, state, plan.q_open, speed=0.2, config=ExpertConfig(label_horizon=0.0)), 0.5)
     assert np.allclose(labels, commands)
@@ -138,7 +141,7 @@ def test_watching_a_hand_that_strays_from_its_memory_the_expert_starts_from_the_
     approach, as a takeover would) and commands from where the hand is; with ``watch_gap`` 0
     its memory runs on and its command points at a grasp the hand is nowhere near."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     state = _state(0.1, 0.0, 0.0, spec.half_height)
     seen = {}
     for gap in (0.15, 0.0):
@@ -160,7 +163,7 @@ def test_an_approach_stopped_short_of_its_target_moves_on():
     phase once they have been still with the command at its lead bound: the approach never
     waits for ever."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(0.05)
     rig.set_q(plan.q_hover)  # the hover reached: the pre-pinch segment starts
@@ -177,7 +180,7 @@ def test_a_touching_finger_is_squeezed_from_where_it_touched():
     """The index touches 1 cm (in joint terms: anywhere) short of the plan's surface: it is
     commanded the label's squeeze beyond where it touched, not the plan's pinch."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     index = finger_joints(0)
     q = plan.q_pre + 0.6 * (plan.q_pinch - plan.q_pre)  # part way along the closing
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), q, _tactile(index=1.0))
@@ -190,10 +193,37 @@ def test_a_touching_finger_is_squeezed_from_where_it_touched():
     np.testing.assert_allclose(rig.out("joint_targets")[index], q[index] + plan.squeeze_offset[index], atol=1e-12)
 
 
+def test_the_squeeze_offset_presses_each_tip_the_labels_depth():
+    """Each gripping tip moves by the label's squeeze (within 1.5 mm) under the exact offset; the
+    keyframes' 2 mm tolerance box leaves the fingers' share at most half of it (a soft object's
+    fingers: nothing)."""
+    plant, _, indexing = _kinematic_hand(HAND_HEIGHT)
+    context = plant.CreateDefaultContext()
+    tips = list(FINGER_TIPS.values()) + [THUMB_TIP]
+
+    def tip(q, name):
+        positions = np.zeros(plant.num_positions())
+        positions[indexing.q_index] = q
+        plant.SetPositions(context, positions)
+        return plant.CalcPointsPositions(context, plant.GetFrameByName(name), np.zeros(3), plant.world_frame()).ravel()
+
+    tolerance = ExpertConfig().squeeze_tolerance
+    for name in ("sponge", "potato_chip_cylinder", "saran_wrap"):
+        spec = load_catalog().get(name)
+        depth = grip_plan(spec, ScriptedGraspConfig()).squeeze
+        moved = {}
+        for tol in (0.0, tolerance):
+            plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, tol)
+            moved[tol] = [float(np.linalg.norm(tip(plan.q_pinch, tips[f]) - tip(plan.q_surface, tips[f])))
+                          for f in plan.gripping]
+        assert all(abs(m - depth) < 0.0015 for m in moved[tolerance]), (name, depth, moved)
+        assert min(moved[0.0]) < 0.55 * depth, (name, depth, moved)
+
+
 def test_a_softer_label_squeezes_less():
     soft = load_catalog().get("sponge")
     hard = dataclasses.replace(soft, labels=(soft.labels[0], soft.labels[1], 1.0, 0.0, soft.labels[4], soft.labels[5]))
-    offsets = [np.linalg.norm(make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS).squeeze_offset)
+    offsets = [np.linalg.norm(make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL).squeeze_offset)
                for s in (soft, hard)]
     assert offsets[0] < offsets[1]
 
@@ -202,7 +232,7 @@ def test_the_same_state_and_memory_give_one_label_at_any_time():
     """The tick's answer depends on the state and the expert's memory alone: the same context
     with its clock moved gives the same command and label."""
     spec = load_catalog().get("purse")
-    plan = make_plan(spec, (0.1, 0.0, 10.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 10.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     rig = Rig(spec, _state(0.1, 0.0, 10.0, spec.half_height), plan.q_hover)
     rig.simulator.AdvanceTo(0.5)
     later = rig.simulator.get_context().Clone()
@@ -223,7 +253,7 @@ def test_a_state_held_still_gets_one_label_whenever_it_is_reached():
     max_lead, so it settles instead of running on with the clock, and the label is that
     command's ``label_horizon`` look-ahead."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, speed=0.2)
     rig.simulator.AdvanceTo(1.0)
     first, command = rig.out("label").copy(), rig.out("joint_targets").copy()
@@ -239,7 +269,7 @@ def test_a_grasp_in_the_air_is_taken_over_and_carried_to_the_palm():
     open the hand (the gripping fingers squeezed from where they are, the ring finger the plan
     leaves out held where it is), and moves the tips up, carrying the object toward the palm."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     s = 0.02 / plan.lift_height
     q = plan.q_pinch + s * (plan.q_lift - plan.q_pinch)
     rig = Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height + 0.02), q, _tactile(index=2.0, middle=2.0, thumb=3.0))
@@ -266,7 +296,7 @@ def test_taking_over_reads_the_phase_from_the_state_not_from_what_it_watched():
     pre-pinch, no touch, give the pre-pinch approach from those joints, led by at most
     ``max_lead``; a thumb on the object gives the closing with the thumb squeezed from there."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     q = plan.q_hover + 0.4 * (plan.q_pre - plan.q_hover)
     rigs = {driving: Rig(spec, _state(0.1, 0.0, 0.0, spec.half_height), plan.q_open, driving=driving)
             for driving in (None, 0.0)}
@@ -299,7 +329,7 @@ def test_an_object_held_up_by_another_controller_is_taken_over_with_its_command(
     far from the joints (its squeeze) and one finger on the skin: the expert keeps that command
     (it never loosens a grasp it is handed) and does not turn it with one tip."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     q = plan.q_lift
     handover = q + 0.3
     tilted = _state(0.1, 0.0, 0.0, spec.half_height + 0.05)
@@ -317,7 +347,7 @@ def test_a_held_object_that_sags_is_squeezed_harder():
     get one more quarter of the label's squeeze (the regrip), the others nothing; held at the
     new height, nothing more."""
     spec = load_catalog().get("potato_chip_cylinder")
-    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS)
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
     q = plan.q_pinch + 0.02 / plan.lift_height * (plan.q_lift - plan.q_pinch)
     held = _state(0.1, 0.0, 0.0, spec.half_height + 0.02)
     still, sagging = (Rig(spec, held, q, _tactile(index=2.0, middle=2.0, thumb=3.0)) for _ in range(2))
@@ -332,6 +362,44 @@ def test_a_held_object_that_sags_is_squeezed_harder():
         for rig in (still, sagging):
             rig.simulator.AdvanceTo(t)
         assert np.allclose(sagging.out("joint_targets") - still.out("joint_targets"), expected, atol=1e-3)
+
+
+def test_a_held_object_pressed_over_the_ceiling_is_squeezed_less():
+    """Held 2 cm up with the thumb at 5 N and the fingers at 2.5 N each under limits of 5 N a
+    finger and 10 N in all (ceiling 0.85: 4.25 and 8.5 N): against the same grasp under the
+    ceiling, each gripping finger backs off along its squeeze by ``ceiling_gain`` times its
+    relative overshoot a tick (the thumb 0.15 + 0.15, the fingers 0.15), and a hand under the
+    ceiling, or an expert told no limits, backs off nothing."""
+    spec = load_catalog().get("potato_chip_cylinder")
+    plan = make_plan(spec, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL)
+    q = plan.q_pinch + 0.02 / plan.lift_height * (plan.q_lift - plan.q_pinch)
+    held = _state(0.1, 0.0, 0.0, spec.half_height + 0.02)
+    hard, gentle = _tactile(index=2.5, middle=2.5, thumb=5.0), _tactile(index=2.0, middle=2.0, thumb=3.0)
+    limits = (5.0, 10.0)
+    rigs = {"over": Rig(spec, held, q, hard, force_limits=limits), "under": Rig(spec, held, q, gentle, force_limits=limits),
+            "untold": Rig(spec, held, q, hard)}
+    gain = ExpertConfig().ceiling_gain
+    thumb = FINGERS.index("thumb")
+    shares = {f: 0.15 + (0.15 if f == thumb else 0.0) for f in plan.gripping}
+    assert thumb in plan.gripping and len(plan.gripping) >= 2
+    previous = None
+    for t in (0.1, 0.2):
+        for rig in rigs.values():
+            rig.simulator.AdvanceTo(t)
+        over, under, untold = (rigs[k].out("joint_targets") for k in ("over", "under", "untold"))
+        assert np.allclose(untold, under, atol=1e-9)  # without limits the skin's forces change nothing
+        difference = over - under
+        for f in range(4):
+            j = finger_joints(f)
+            if f not in plan.gripping:
+                assert np.allclose(difference[j], 0.0, atol=1e-9)
+                continue
+            ticks = difference[j] @ plan.squeeze_offset[j] / (-gain * shares[f] * plan.squeeze_offset[j] @ plan.squeeze_offset[j])
+            assert np.allclose(difference[j], -ticks * gain * shares[f] * plan.squeeze_offset[j], atol=1e-9)
+            assert ticks > 5
+        if previous is not None:
+            assert np.abs(difference).max() > np.abs(previous).max()  # it backs off on while over
+        previous = difference
 
 
 class Replay(LeafSystem):
