@@ -150,10 +150,10 @@ class ExpertConfig:
     # the tilt feedback also turns a held cylinder's axis back about the vertical (its yaw, an
     # error the success metric counts; hybrid_ctrl.expert_tilt.tilt_rotation)
     turn_yaw: bool = True
-    # share of the class's force limits (its finger_max and total_max) the expert holds a lifted
-    # object under: a gripping finger over it backs off along its squeeze (0: no ceiling)
     # m: the plan's squeeze offset from two IK solves this exact (expert_plan.make_plan; 0: the keyframes')
     squeeze_tolerance: float = 0.0005
+    # share of the class's force limits (its finger_max and total_max) the expert holds a lifted
+    # object under: a gripping finger over it backs off along its squeeze (0: no ceiling)
     force_ceiling: float = 0.85
     ceiling_gain: float = 0.05  # per tick, share of the squeeze backed off per unit of relative overshoot
 

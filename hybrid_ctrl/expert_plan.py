@@ -10,9 +10,10 @@ sphere *on* the surface (squeeze 0) and the label's ``squeeze`` inside it::
 
 each solve exact to ``ExpertConfig.squeeze_tolerance`` (the keyframes' own 2 mm box is as large
 as a soft label's whole squeeze: the difference of two such solves left a finger anything from
-none of it to all of it); ``q_surface`` is ``q_pinch - squeeze_offset``. So a finger that meets the surface at
-joints ``q_touch`` (wherever that is) is commanded ``q_touch + squeeze_offset``: the label's squeeze measured from where contact happened, not
-from where the plan thought the surface was. Where the object stands where it was planned for,
+none of it to all of it); ``q_surface`` is ``q_pinch - squeeze_offset``. So a finger that meets
+the surface at joints ``q_touch`` (wherever that is) is commanded ``q_touch + squeeze_offset``:
+the label's squeeze measured from where contact happened, not from where the plan thought the
+surface was. Where the object stands where it was planned for,
 a finger touches at ``q_pinch(0)`` and is commanded ``q_pinch(squeeze)``, the label's depth (the
 demonstrator's keyframe ``q_pinch`` may fall short of it by its tolerance). The expert passes
 its own thumb-axis weight (``ExpertConfig.thumb_axis_weight``: the cost of

@@ -223,8 +223,8 @@ def test_the_squeeze_offset_presses_each_tip_the_labels_depth():
 def test_a_softer_label_squeezes_less():
     soft = load_catalog().get("sponge")
     hard = dataclasses.replace(soft, labels=(soft.labels[0], soft.labels[1], 1.0, 0.0, soft.labels[4], soft.labels[5]))
-    offsets = [np.linalg.norm(make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL).squeeze_offset)
-               for s in (soft, hard)]
+    plans = [make_plan(s, (0.1, 0.0, 0.0), HAND_HEIGHT, ScriptedGraspConfig(), AXIS, TOL) for s in (soft, hard)]
+    offsets = [np.linalg.norm(plan.squeeze_offset) for plan in plans]
     assert offsets[0] < offsets[1]
 
 
@@ -376,7 +376,8 @@ def test_a_held_object_pressed_over_the_ceiling_is_squeezed_less():
     held = _state(0.1, 0.0, 0.0, spec.half_height + 0.02)
     hard, gentle = _tactile(index=2.5, middle=2.5, thumb=5.0), _tactile(index=2.0, middle=2.0, thumb=3.0)
     limits = (5.0, 10.0)
-    rigs = {"over": Rig(spec, held, q, hard, force_limits=limits), "under": Rig(spec, held, q, gentle, force_limits=limits),
+    rigs = {"over": Rig(spec, held, q, hard, force_limits=limits),
+            "under": Rig(spec, held, q, gentle, force_limits=limits),
             "untold": Rig(spec, held, q, hard)}
     gain = ExpertConfig().ceiling_gain
     thumb = FINGERS.index("thumb")
@@ -394,8 +395,9 @@ def test_a_held_object_pressed_over_the_ceiling_is_squeezed_less():
             if f not in plan.gripping:
                 assert np.allclose(difference[j], 0.0, atol=1e-9)
                 continue
-            ticks = difference[j] @ plan.squeeze_offset[j] / (-gain * shares[f] * plan.squeeze_offset[j] @ plan.squeeze_offset[j])
-            assert np.allclose(difference[j], -ticks * gain * shares[f] * plan.squeeze_offset[j], atol=1e-9)
+            o = plan.squeeze_offset[j]
+            ticks = difference[j] @ o / (-gain * shares[f] * o @ o)  # how many ticks of backing off
+            assert np.allclose(difference[j], -ticks * gain * shares[f] * o, atol=1e-9)
             assert ticks > 5
         if previous is not None:
             assert np.abs(difference).max() > np.abs(previous).max()  # it backs off on while over
