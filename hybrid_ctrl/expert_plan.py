@@ -83,17 +83,16 @@ def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: f
     q_open, _, q_hover, q_pre, q_pinch, q_lift, q_power = (np.asarray(k, float) for k in knots)
     grip = grip_plan(spec, config)
     plant, _, indexing = _kinematic_hand(hand_height)
-    surface_targets = pinch_targets(spec, p_WO, np.radians(yaw_deg), grip, 0.0,
-                                    box_pinch_height=config.box_pinch_height, face_margin=config.face_margin,
-                                    box_thumb_height=config.box_thumb_height, thumb_on_normal=config.thumb_on_normal)
+    def targets(squeeze: float):  # the pinch's tip targets, each ``squeeze`` inside the surface
+        return pinch_targets(spec, p_WO, np.radians(yaw_deg), grip, squeeze,
+                             box_pinch_height=config.box_pinch_height, face_margin=config.face_margin,
+                             box_thumb_height=config.box_thumb_height, thumb_on_normal=config.thumb_on_normal)
+
     axis = thumb_axis_cost(spec, config, thumb_axis_weight)
-    q_surface, ok_surface = solve_tip_ik(plant, indexing, surface_targets, q_pinch, thumb_axis=axis)
+    q_surface, ok_surface = solve_tip_ik(plant, indexing, targets(0.0), q_pinch, thumb_axis=axis)
     if squeeze_tolerance > 0:
-        on, ok_on = solve_tip_ik(plant, indexing, surface_targets, q_surface, squeeze_tolerance, axis)
-        inside, ok_inside = solve_tip_ik(plant, indexing, pinch_targets(
-            spec, p_WO, np.radians(yaw_deg), grip, grip.squeeze, box_pinch_height=config.box_pinch_height,
-            face_margin=config.face_margin, box_thumb_height=config.box_thumb_height,
-            thumb_on_normal=config.thumb_on_normal), on, squeeze_tolerance, axis)
+        on, ok_on = solve_tip_ik(plant, indexing, targets(0.0), q_surface, squeeze_tolerance, axis)
+        inside, ok_inside = solve_tip_ik(plant, indexing, targets(grip.squeeze), on, squeeze_tolerance, axis)
         if ok_on and ok_inside:
             q_surface = q_pinch - (inside - on)
     tips = {tip: f for f, tip in enumerate(FINGER_TIPS.values())}
