@@ -91,6 +91,7 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from hybrid_ctrl.expert_clearance import ApproachScene
 from hybrid_ctrl.expert_plan import ExpertPlan, finger_joints, make_plan
 from hybrid_ctrl.expert_tilt import TiltCorrector
 from hybrid_ctrl.scripted import ScriptedGraspConfig
@@ -156,6 +157,9 @@ class ExpertConfig:
     # object under: a gripping finger over it backs off along its squeeze (0: no ceiling)
     force_ceiling: float = 0.85
     ceiling_gain: float = 0.05  # per tick, share of the squeeze backed off per unit of relative overshoot
+    # m: the thumb's least clearance from the object on the way open -> hover -> pre-pinch, under
+    # which the plan's hover is the clearest of a few thumb postures (hybrid_ctrl.expert_clearance; 0: off)
+    hover_clearance: float = 0.002
 
 
 def segment_times(c: ScriptedGraspConfig) -> np.ndarray:
@@ -238,6 +242,7 @@ class StateExpert(LeafSystem):
             ("plan_pose", 3), ("correction", NUM_JOINTS), ("regrips", 1), ("held_height", 1), ("driving", 1),
             ("carry", 1))}
         self._tilt = TiltCorrector(hand_height)
+        self._scene = None  # the thumb-clearance scene, built at the first plan that needs it
         self._plans = {}  # pose -> plan: a plan is a function of the pose, memoised (the state holds the pose)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -254,8 +259,11 @@ class StateExpert(LeafSystem):
         if key not in self._plans:
             if len(self._plans) > 256:
                 self._plans.clear()
+            if self._c.hover_clearance > 0 and self._scene is None:
+                self._scene = ApproachScene(self._spec, self._hand_height)
             self._plans[key] = make_plan(self._spec, key, self._hand_height, self._scripted,
-                                         self._c.thumb_axis_weight, self._c.squeeze_tolerance)
+                                         self._c.thumb_axis_weight, self._c.squeeze_tolerance, self._scene,
+                                         self._c.hover_clearance)
         return self._plans[key]
 
     def _moved(self, plan: Optional[ExpertPlan], pose) -> bool:

@@ -21,12 +21,13 @@ its own thumb-axis weight (``ExpertConfig.thumb_axis_weight``: the cost of
 """
 
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
 from hybrid_ctrl.scripted import (FINGER_TIPS, PALM_PAD_DEPTH, ScriptedGraspConfig, _kinematic_hand, grip_plan,
                                   pinch_targets, scripted_keyframes, solve_tip_ik, thumb_axis_cost)
+from hybrid_ctrl.expert_clearance import ApproachScene, clear_hover
 from plant.allegro_figures import NUM_JOINTS
 from plant.objects import ObjectSpec
 
@@ -69,19 +70,27 @@ class ExpertPlan:
 
 def make_plan(spec: ObjectSpec, pose: Tuple[float, float, float], hand_height: float,
               config: ScriptedGraspConfig, thumb_axis_weight: float = 0.0,
-              squeeze_tolerance: float = 0.0) -> ExpertPlan:
+              squeeze_tolerance: float = 0.0, scene: Optional[ApproachScene] = None,
+              hover_clearance: float = 0.0) -> ExpertPlan:
     """The plan for ``spec`` resting at ``pose`` = (x, y, yaw deg) on the desk, its IK solves with
     the thumb-axis cost at ``thumb_axis_weight`` (:func:`hybrid_ctrl.scripted.thumb_axis_cost`).
 
     ``squeeze_tolerance`` > 0 (m): the squeeze offset is the difference of two solves that place
     every tip within that distance (on the surface, then ``squeeze`` inside it) rather than of the
     keyframes' (2 mm per axis, as much as a soft label's whole squeeze); ``q_surface`` is then
-    ``q_pinch`` minus that offset. Where either tight solve fails the keyframes' difference stays."""
+    ``q_pinch`` minus that offset. Where either tight solve fails the keyframes' difference stays.
+
+    ``scene`` and ``hover_clearance`` > 0 (m): where the thumb comes nearer the object than that
+    on the way open -> hover -> pre-pinch, the hover is the clearest of a few thumb postures
+    (:func:`hybrid_ctrl.expert_clearance.clear_hover`)."""
     x, y, yaw_deg = (float(v) for v in pose)
     p_WO = np.array([x, y, spec.half_height])
     _, knots, ok = scripted_keyframes(spec, p_WO, hand_height, yaw_deg, config, thumb_axis_weight)
     q_open, _, q_hover, q_pre, q_pinch, q_lift, q_power = (np.asarray(k, float) for k in knots)
     grip = grip_plan(spec, config)
+    if scene is not None and hover_clearance > 0:
+        scene.place((x, y, yaw_deg))
+        q_hover, _ = clear_hover(scene, q_open, q_hover, q_pre, hover_clearance)
     plant, _, indexing = _kinematic_hand(hand_height)
     def targets(squeeze: float):  # the pinch's tip targets, each ``squeeze`` inside the surface
         return pinch_targets(spec, p_WO, np.radians(yaw_deg), grip, squeeze,

@@ -68,8 +68,8 @@ def partial_path(path: Path | str) -> Path:
 
 # Bumped by a change that alters what a trial of an unchanged scenario does (a new default with
 # another behaviour, e.g. ExpertConfig.thumb_axis_weight, turn_yaw, force_ceiling,
-# squeeze_tolerance): finished trials of older code are run again.
-TRIAL_BEHAVIOUR_VERSION = 3
+# squeeze_tolerance, hover_clearance): finished trials of older code are run again.
+TRIAL_BEHAVIOUR_VERSION = 4
 
 
 def task_key(task) -> str:
