@@ -17,7 +17,9 @@ surface was. Where the object stands where it was planned for,
 a finger touches at ``q_pinch(0)`` and is commanded ``q_pinch(squeeze)``, the label's depth (the
 demonstrator's keyframe ``q_pinch`` may fall short of it by its tolerance). The expert passes
 its own thumb-axis weight (``ExpertConfig.thumb_axis_weight``: the cost of
-:func:`hybrid_ctrl.scripted.thumb_axis_cost`, which the clock demonstrator plans without).
+:func:`hybrid_ctrl.scripted.thumb_axis_cost`, which the clock demonstrator plans without), and,
+given a scene, re-chooses the hover where the thumb's way in would sweep it through the object
+(:func:`hybrid_ctrl.expert_clearance.clear_hover`; ``ExpertConfig.hover_clearance``).
 """
 
 from dataclasses import dataclass
