@@ -19,17 +19,17 @@ from __future__ import annotations
 from typing import Tuple
 
 import numpy as np
-from pydrake.geometry import Box, ProximityProperties
+from pydrake.geometry import ProximityProperties
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
 from plant.hand_model import HandIndexing, add_hand
 from plant.objects import ObjectSpec, add_object
-from plant.station import hand_root_pose
+from plant.station import DESK, X_W_DESK, hand_root_pose
 
 THUMB_BODIES = ("link_14", "link_15", "link_15_tip")  # the thumb's moving links below its base block
-THUMB = slice(12, 16)
+THUMB_JOINTS = slice(12, 16)
 # thumb-joint offsets from the pre-pinch tried as hovers: less opposition (joint 12), more
 # flexion of the middle joint (14), so the tip uncurls down to the pre-pinch from above and outside
 HOVER_OFFSETS = tuple((d12, 0.0, d14, 0.0) for d12 in (-0.4, -0.8) for d14 in (0.4, 0.8, 1.2))
@@ -44,8 +44,8 @@ class ApproachScene:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
         hand = add_hand(plant, hand_root_pose(hand_height), scene_graph=scene_graph)
         _, body = add_object(plant, spec)
-        desk = plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.1, 0.0, -0.025]),
-                                               Box(0.6, 0.6, 0.05), "desk_collision", ProximityProperties())
+        desk = plant.RegisterCollisionGeometry(plant.world_body(), X_W_DESK, DESK, "desk_collision",
+                                               ProximityProperties())
         plant.Finalize()
         self._diagram = builder.Build()
         self._context = self._diagram.CreateDefaultContext()
@@ -92,7 +92,8 @@ def clear_hover(scene: ApproachScene, q_open: np.ndarray, q_hover: np.ndarray, q
         return best, best_clearance
     for offset in HOVER_OFFSETS:
         candidate = q_hover.copy()
-        candidate[THUMB] = np.clip(q_pre[THUMB] + np.asarray(offset), scene.lower[THUMB], scene.upper[THUMB])
+        candidate[THUMB_JOINTS] = np.clip(q_pre[THUMB_JOINTS] + np.asarray(offset), scene.lower[THUMB_JOINTS],
+                                         scene.upper[THUMB_JOINTS])
         clearance = score(candidate)
         if clearance > best_clearance:
             best, best_clearance = candidate, clearance

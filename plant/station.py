@@ -177,8 +177,12 @@ class SimStation:
         self.plant.SetPositions(plant_context, self.hand, positions)
 
 
+DESK = Box(0.6, 0.6, 0.05)  # the desk's shape ...
+X_W_DESK = RigidTransform([0.1, 0.0, -0.025])  # ... and its pose in the world: top at z = 0
+
+
 def _add_desk(plant, friction: float, hydroelastic_modulus: float):
-    """The desk: a 0.6 x 0.6 x 0.05 m box, top at z = 0, compliant hydroelastic.
+    """The desk (:data:`DESK` at :data:`X_W_DESK`): a 0.6 x 0.6 x 0.05 m box, top at z = 0, compliant hydroelastic.
 
     Compliant, not rigid: against a rigid surface the contact normal is that surface's, and in
     the edge regions of a compliant box's pressure field (the field grows away from the nearest
@@ -190,10 +194,8 @@ def _add_desk(plant, friction: float, hydroelastic_modulus: float):
     AddContactMaterial(dissipation=5.0, point_stiffness=1e5,
                        friction=CoulombFriction(friction, friction), properties=props)
     AddCompliantHydroelasticProperties(0.05, hydroelastic_modulus, props)
-    X = RigidTransform([0.1, 0.0, -0.025])
-    desk = Box(0.6, 0.6, 0.05)
-    plant.RegisterCollisionGeometry(plant.world_body(), X, desk, "desk_collision", props)
-    plant.RegisterVisualGeometry(plant.world_body(), X, desk, "desk_visual", np.array([0.55, 0.45, 0.35, 1.0]))
+    plant.RegisterCollisionGeometry(plant.world_body(), X_W_DESK, DESK, "desk_collision", props)
+    plant.RegisterVisualGeometry(plant.world_body(), X_W_DESK, DESK, "desk_visual", np.array([0.55, 0.45, 0.35, 1.0]))
 
 
 def _permutation(indices: np.ndarray, size: int) -> np.ndarray:
